@@ -1,0 +1,155 @@
+"""Uniform-grid neighbour search by counting sort (Green 2010, "Particle simulation using CUDA").
+
+Every step: each particle gets the key of its grid cell (cell edge = support radius h,
+x fastest), a counting sort with a blocked prefix sum gives each cell a contiguous
+range, and all particle arrays are reordered by cell so neighbours sit close in
+memory. Because x is the fastest axis, the three cells (cx-1..cx+1, cy, cz) are one
+contiguous range: a neighbour query walks 9 ranges instead of 27 cells.
+
+:meth:`NeighborGrid.for_each_neighbor` is the one neighbour loop of the code base;
+density, forces and heat pass it a small ``@ti.func`` task.
+"""
+
+import math
+
+import numpy as np
+import taichi as ti
+
+# Number of cells each thread of the blocked prefix sum scans serially.
+_SCAN_BLOCK = 1024
+
+
+@ti.data_oriented
+class NeighborGrid:
+    """Dense cell grid over the box [lo, hi] padded by one cell on every side.
+
+    Fields (allocated once):
+      cell_start: i32 (n_cells + 1,)  first sorted particle index of each cell
+      cell_count: i32 (n_cells,)      particles per cell (scratch of the sort)
+      key:        i32 (capacity,)     cell of each particle before reordering
+      slot:       i32 (capacity,)     rank of the particle inside its cell
+    Particles outside the box are clamped into the border cells, so indexes stay
+    in range for any position (including inf; NaN lands in cell 0).
+    """
+
+    def __init__(self, lo, hi, cell_size: float, capacity: int):
+        lo = np.asarray(lo, dtype=np.float64)
+        hi = np.asarray(hi, dtype=np.float64)
+        if cell_size <= 0:
+            raise ValueError("cell_size must be positive")
+        self.cell_size = float(cell_size)
+        dims = np.maximum(np.ceil((hi - lo) / cell_size).astype(np.int64), 1) + 2
+        self.origin = lo - cell_size  # one padding cell below lo
+        self.dims = tuple(int(d) for d in dims)
+        self.n_cells = int(np.prod(dims))
+        if self.n_cells > 2**31 - 2:
+            raise ValueError(f"neighbour grid of {self.n_cells} cells is too large")
+        self.capacity = int(capacity)
+        self.n_blocks = int(math.ceil(self.n_cells / _SCAN_BLOCK))
+        self.cell_start = ti.field(ti.i32, self.n_cells + 1)
+        self.cell_count = ti.field(ti.i32, self.n_cells)
+        self.block_sum = ti.field(ti.i32, self.n_blocks + 1)
+        self.key = ti.field(ti.i32, self.capacity)
+        self.slot = ti.field(ti.i32, self.capacity)
+        self.n = ti.field(ti.i32, ())
+        self._inv = 1.0 / self.cell_size
+        self._o = tuple(float(c) for c in self.origin)
+
+    # -- cell arithmetic -----------------------------------------------------------
+    @ti.func
+    def cell_of(self, x):
+        """Integer cell coordinates of position x, clamped into the grid."""
+        c = ti.Vector([0, 0, 0])
+        for d in ti.static(range(3)):
+            f = (x[d] - ti.static(self._o[d])) * ti.static(self._inv)
+            f = ti.math.clamp(f, 0.0, ti.static(float(self.dims[d] - 1)))
+            c[d] = ti.cast(f, ti.i32)  # NaN casts to an arbitrary int: clamp again
+            c[d] = ti.math.clamp(c[d], 0, ti.static(self.dims[d] - 1))
+        return c
+
+    @ti.func
+    def key_of(self, c):
+        return (c[2] * ti.static(self.dims[1]) + c[1]) * ti.static(self.dims[0]) + c[0]
+
+    # -- counting sort -------------------------------------------------------------
+    @ti.kernel
+    def _count(self, x: ti.template(), n: ti.i32):
+        for c in range(self.n_cells):
+            self.cell_count[c] = 0
+        for i in range(n):
+            k = self.key_of(self.cell_of(x[i]))
+            self.key[i] = k
+            self.slot[i] = ti.atomic_add(self.cell_count[k], 1)
+
+    @ti.kernel
+    def _scan(self):
+        # Blocked exclusive prefix sum: serial inside blocks, parallel over blocks.
+        for b in range(self.n_blocks):
+            s = 0
+            lo = b * _SCAN_BLOCK
+            hi = ti.min(lo + _SCAN_BLOCK, self.n_cells)
+            for c in range(lo, hi):
+                self.cell_start[c] = s
+                s += self.cell_count[c]
+            self.block_sum[b] = s
+        ti.loop_config(serialize=True)
+        for b in range(1):
+            s = 0
+            for k in range(self.n_blocks):
+                t = self.block_sum[k]
+                self.block_sum[k] = s
+                s += t
+            self.cell_start[self.n_cells] = s
+        for c in range(self.n_cells):
+            self.cell_start[c] += self.block_sum[c // _SCAN_BLOCK]
+
+    @ti.kernel
+    def _scatter(self, src: ti.template(), dst: ti.template(), n: ti.i32):
+        for i in range(n):
+            dst[self.cell_start[self.key[i]] + self.slot[i]] = src[i]
+
+    @ti.kernel
+    def _copy(self, src: ti.template(), dst: ti.template(), n: ti.i32):
+        for i in range(n):
+            dst[i] = src[i]
+
+    def build(self, x, n: int):
+        """Bin ``n`` particles at positions ``x`` (vec3 field) without moving them."""
+        self._count(x, n)
+        self._scan()
+
+    def reorder(self, fields, scratch, n: int):
+        """Permute each field in ``fields`` by cell, using the same-typed ``scratch``.
+
+        ``fields`` and ``scratch`` are sequences of equal-typed Taichi (struct) fields.
+        Call after :meth:`build` with the same ``n``; afterwards cell c holds
+        particles cell_start[c] .. cell_start[c+1]-1.
+        """
+        for f, s in zip(fields, scratch):
+            self._scatter(f, s, n)
+            self._copy(s, f, n)
+
+    # -- the neighbour loop ----------------------------------------------------------
+    @ti.func
+    def for_each_neighbor(self, i, x: ti.template(), h: ti.template(), task: ti.template(),
+                          ret: ti.template()):
+        """Call ``task(i, j, r_vec, r2, ret)`` for every j with |x_i - x_j| < h, j == i included.
+
+        ``r_vec = x[i] - x[j]``. ``ret`` is passed by reference for accumulation.
+        Requires the particles to be sorted (``build`` then ``reorder``) and
+        h <= cell_size.
+        """
+        xi = x[i]
+        c = self.cell_of(xi)
+        x0 = ti.max(c[0] - 1, 0)
+        x1 = ti.min(c[0] + 1, ti.static(self.dims[0] - 1))
+        for row in range(9):
+            cy = c[1] + row % 3 - 1
+            cz = c[2] + row // 3 - 1
+            if 0 <= cy < ti.static(self.dims[1]) and 0 <= cz < ti.static(self.dims[2]):
+                base = (cz * ti.static(self.dims[1]) + cy) * ti.static(self.dims[0])
+                for j in range(self.cell_start[base + x0], self.cell_start[base + x1 + 1]):
+                    r_vec = xi - x[j]
+                    r2 = r_vec.dot(r_vec)
+                    if r2 < h * h:
+                        task(i, j, r_vec, r2, ret)

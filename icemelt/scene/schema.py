@@ -1,0 +1,246 @@
+"""Scene schema: strict pydantic models, SI units, temperatures in degrees Celsius.
+
+Every field documents its unit and default; unknown keys are rejected with their
+key path. Coordinates are z-up (gravity defaults to -z), as in Blender.
+Defaults for materials come from shared/REFERENCES.md (CRC Handbook values near 0 degC).
+"""
+from __future__ import annotations
+
+import math
+from typing import Annotated, List, Literal, Optional, Tuple, Union
+
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, field_validator, model_validator
+
+# StrictFloat: a number is a number; YAML `true` or a quoted "0.02" is rejected
+# instead of silently becoming 1.0 or 0.02 (integers are still accepted).
+Vec3 = Tuple[StrictFloat, StrictFloat, StrictFloat]
+PositiveFloat = Annotated[StrictFloat, Field(gt=0, allow_inf_nan=False)]
+
+
+class Strict(BaseModel):
+    """Base: unknown keys forbidden, no NaN/inf, values checked on assignment."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_assignment=True)
+
+
+def _finite3(v):
+    if any(not math.isfinite(c) for c in v):
+        raise ValueError("components must be finite")
+    return v
+
+
+class Domain(Strict):
+    """The simulation box; closed by solid walls of boundary particles."""
+
+    lo: Vec3 = Field((0.0, 0.0, 0.0), description="lower corner (m)")
+    hi: Vec3 = Field((1.0, 1.0, 1.0), description="upper corner (m)")
+
+    _f = field_validator("lo", "hi")(_finite3)
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if any(h <= l for l, h in zip(self.lo, self.hi)):
+            raise ValueError("domain.hi must exceed domain.lo on every axis")
+        return self
+
+
+class Time(Strict):
+    """Simulated time, output rate and time-step control."""
+
+    duration: Optional[PositiveFloat] = Field(None, description="simulated time (s); default 2 s when frames is not given")
+    frames: Optional[Annotated[int, Field(ge=1, le=1_000_000)]] = Field(None, description="number of output frames; overrides duration")
+    fps: Annotated[StrictFloat, Field(gt=0, le=10_000)] = Field(30.0, description="output frames per simulated second (1/s)")
+    cfl: Annotated[StrictFloat, Field(gt=0, le=1.0)] = Field(0.4, description="Courant number for the acoustic/velocity limit (-)")
+    max_dt: PositiveFloat = Field(2e-3, description="largest time step allowed (s)")
+    min_dt: PositiveFloat = Field(1e-7, description="a time step below this stops the run as a blow-up (s)")
+
+    @property
+    def n_frames(self) -> int:
+        if self.frames is not None:
+            return int(self.frames)
+        return max(1, int(round((self.duration if self.duration is not None else 2.0) * self.fps)))
+
+
+class SPH(Strict):
+    """Weakly compressible SPH settings (Mueller 2003 kernels, paper eq. 2-3)."""
+
+    smoothing_ratio: Annotated[StrictFloat, Field(ge=1.5, le=3.0)] = Field(2.0, description="kernel support radius h over particle spacing (-); 2.0 gives about 33 neighbours")
+    sound_speed: Optional[PositiveFloat] = Field(None, description="numerical speed of sound (m/s); default 10*sqrt(2 g H) with H the domain height, so density stays within about 1% of rest")
+    artificial_viscosity: Annotated[StrictFloat, Field(ge=0, le=1)] = Field(0.02, description="Monaghan artificial viscosity alpha (-) added to the physical viscosity for stability")
+    clamp_negative_pressure: bool = Field(True, description="clip negative water pressure to zero at free surfaces (avoids tensile clumping)")
+
+
+class Material(Strict):
+    """Physical constants of one material."""
+
+    density: PositiveFloat = Field(description="rest density (kg/m^3)")
+    viscosity: Annotated[StrictFloat, Field(ge=0, allow_inf_nan=False)] = Field(0.0, description="dynamic viscosity (Pa s)")
+    conductivity: Annotated[StrictFloat, Field(ge=0, allow_inf_nan=False)] = Field(0.0, description="thermal conductivity (W/(m K))")
+    heat_capacity: PositiveFloat = Field(1000.0, description="specific heat capacity (J/(kg K))")
+
+
+def _water() -> Material:
+    return Material(density=999.84, viscosity=1.79e-3, conductivity=0.561, heat_capacity=4218.0)
+
+
+def _ice() -> Material:
+    return Material(density=916.7, viscosity=0.0, conductivity=2.18, heat_capacity=2050.0)
+
+
+def _air() -> Material:
+    return Material(density=1.293, viscosity=1.7e-5, conductivity=0.0243, heat_capacity=1005.0)
+
+
+def _solid() -> Material:
+    # Default support material: a stone-like solid (granite-ish), only its thermal
+    # constants matter; it never moves.
+    return Material(density=2700.0, viscosity=0.0, conductivity=2.8, heat_capacity=790.0)
+
+
+class Materials(Strict):
+    """Materials by kind; each defaults to its physical value near 0 degC."""
+
+    water: Material = Field(default_factory=_water, description="liquid water")
+    ice: Material = Field(default_factory=_ice, description="ice Ih")
+    air: Material = Field(default_factory=_air, description="air at 1 atm")
+    solid: Material = Field(default_factory=_solid, description="static solids (supports, walls)")
+
+
+class Box(Strict):
+    """A rectangular box centred on its local origin."""
+
+    type: Literal["box"] = Field(description="selects this shape: box")
+    size: Vec3 = Field(description="edge lengths before scaling (m)")
+
+    @field_validator("size")
+    @classmethod
+    def _pos(cls, v):
+        if any(not (math.isfinite(c) and c > 0) for c in v):
+            raise ValueError("every size component must be a positive finite number")
+        return v
+
+
+class Sphere(Strict):
+    """A sphere centred on its local origin."""
+
+    type: Literal["sphere"] = Field(description="selects this shape: sphere")
+    radius: PositiveFloat = Field(description="radius before scaling (m)")
+
+
+class Cylinder(Strict):
+    """A cylinder along the local z axis, centred on its local origin."""
+
+    type: Literal["cylinder"] = Field(description="selects this shape: cylinder")
+    radius: PositiveFloat = Field(description="radius (m)")
+    height: PositiveFloat = Field(description="length along the local z axis (m)")
+
+
+class Capsule(Strict):
+    """A capsule (cylinder with hemispherical caps) along the local z axis, centred on its local origin."""
+
+    type: Literal["capsule"] = Field(description="selects this shape: capsule")
+    radius: PositiveFloat = Field(description="radius of the caps (m)")
+    height: PositiveFloat = Field(description="length of the cylindrical part along local z (m)")
+
+
+Primitive = Annotated[Union[Box, Sphere, Cylinder, Capsule], Field(discriminator="type")]
+Kind = Literal["ice", "water", "solid"]
+
+
+class SceneObject(Strict):
+    """An object made of particles: a mesh file or a primitive, placed in the scene.
+
+    The transform applies scale, then rotation (XYZ Euler angles, degrees), then the
+    translation ``position``; the shape's local origin is its centre for primitives
+    and the file's origin for meshes.
+    """
+
+    name: Optional[str] = Field(None, description="label used in logs and exports; default object<index>")
+    kind: Kind = Field(description="ice | water | solid")
+    mesh: Optional[str] = Field(None, description="path of a triangle mesh (obj, ply, stl, glb, off), relative to the scene file")
+    primitive: Optional[Primitive] = Field(None, description="a primitive shape instead of a mesh")
+    scale: Union[PositiveFloat, Vec3] = Field(1.0, description="uniform or per-axis scale (-)")
+    rotation: Vec3 = Field((0.0, 0.0, 0.0), description="XYZ Euler angles (degrees)")
+    position: Vec3 = Field((0.0, 0.0, 0.0), description="translation (m)")
+    temperature: Annotated[StrictFloat, Field(ge=-273.15, le=5000, allow_inf_nan=False)] = Field(
+        0.0, description="initial temperature (degC)")
+    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial velocity of water or ice (m/s)")
+
+    _f = field_validator("rotation", "position", "velocity")(_finite3)
+
+    @field_validator("scale")
+    @classmethod
+    def _scale(cls, v):
+        if isinstance(v, tuple) and any(not (math.isfinite(c) and c > 0) for c in v):
+            raise ValueError("every scale component must be a positive finite number")
+        return v
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if (self.mesh is None) == (self.primitive is None):
+            raise ValueError("give exactly one of 'mesh' or 'primitive'")
+        return self
+
+
+class WaterBlock(Strict):
+    """An axis-aligned box filled with water on the particle lattice."""
+
+    lo: Vec3 = Field(description="lower corner (m)")
+    hi: Vec3 = Field(description="upper corner (m)")
+    temperature: Annotated[StrictFloat, Field(ge=-273.15, le=5000, allow_inf_nan=False)] = Field(
+        20.0, description="initial temperature (degC)")
+    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial velocity (m/s)")
+
+    _f = field_validator("lo", "hi", "velocity")(_finite3)
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if any(h <= l for l, h in zip(self.lo, self.hi)):
+            raise ValueError("hi must exceed lo on every axis")
+        return self
+
+
+ExportFormat = Literal["npz", "ply"]
+
+
+class Output(Strict):
+    """What a run writes (relative paths are taken from the working directory)."""
+
+    dir: str = Field("out", description="parent folder of the run folder out/<scene name>/")
+    export: List[ExportFormat] = Field(default_factory=lambda: ["npz"], description="particle files per frame: npz, ply")
+    every: Annotated[int, Field(ge=1)] = Field(1, description="write particle files every N frames (-)")
+
+
+class Scene(Strict):
+    """A whole scene file."""
+
+    name: Optional[str] = Field(None, description="scene name, used for the run folder; default: the file name without extension")
+    description: str = Field("", description="free text")
+    domain: Domain = Field(default_factory=Domain, description="simulation box")
+    spacing: Annotated[StrictFloat, Field(gt=0, le=10.0, allow_inf_nan=False)] = Field(0.02, description="particle spacing (m)")
+    gravity: Vec3 = Field((0.0, 0.0, -9.81), description="gravitational acceleration (m/s^2), z up")
+    time: Time = Field(default_factory=Time, description="time and frames")
+    sph: SPH = Field(default_factory=SPH, description="SPH settings")
+    materials: Materials = Field(default_factory=Materials, description="material constants")
+    objects: List[SceneObject] = Field(default_factory=list, description="meshes and primitives")
+    water_blocks: List[WaterBlock] = Field(default_factory=list, description="boxes of water")
+    output: Output = Field(default_factory=Output, description="output settings")
+
+    _g = field_validator("gravity")(_finite3)
+
+    @field_validator("name")
+    @classmethod
+    def _plain_name(cls, v):
+        # The name becomes a folder under output.dir: it must not climb out of it.
+        if v is not None and (v.strip() in ("", ".", "..") or any(c in v for c in "/\\\0")):
+            raise ValueError("must be a plain folder name (not empty, no '/', '\\', '.' or '..')")
+        return v
+
+    @model_validator(mode="after")
+    def _spacing_vs_domain(self):
+        ext = [h - l for l, h in zip(self.domain.lo, self.domain.hi)]
+        if self.spacing * 4 > min(ext):
+            raise ValueError(
+                f"spacing ({self.spacing:g} m) must be at most a quarter of the smallest "
+                f"domain extent ({min(ext):g} m)")
+        return self

@@ -1,0 +1,181 @@
+"""Simulation: owns the particle state and runs the stages of DESIGN.md section 3.
+
+One step, always in this order:
+  1. neighbours  grid keys, counting sort, reorder particle arrays by cell
+  2. density     rho, V and p of every particle (eq. 2 / eq. 4 equations of state)
+  3. forces      pressure (eq. 2), pair-mean viscosity (eq. 3), gravity
+  4. integrate   symplectic Euler for fluid particles, domain backstop
+  5. dt          next step from the CFL, force and viscosity limits
+Heat, phase change and rigid bodies slot in between forces and integrate.
+"""
+import logging
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import taichi as ti
+
+from icemelt import runtime
+from icemelt.neighbors import NeighborGrid
+from icemelt.scene.build import BuiltScene, build_particles, sound_speed_default
+from icemelt.sph.kernels import lattice_kernel_sum
+from icemelt.sph.viscosity import effective_viscosity
+from icemelt.sph.wcsph import SPHParams, WCSPH
+from icemelt.state import KIND_NAMES, KIND_SOLID, Particles
+from icemelt.timing import StageTimers
+
+log = logging.getLogger(__name__)
+
+
+class SimulationBlowUp(RuntimeError):
+    """The state went bad (NaN/inf, particles lost, dt collapsed)."""
+
+    def __init__(self, message: str, stage: str, frame: int, n_bad: int):
+        super().__init__(message)
+        self.stage, self.frame, self.n_bad = stage, frame, n_bad
+
+
+@dataclass
+class StepLimits:
+    """Time-step limits of the last step (s)."""
+
+    cfl: float
+    force: float
+    viscous: float
+
+
+@ti.data_oriented
+class Simulation:
+    """A scene's particles on Taichi and the step loop.
+
+    Build with :meth:`from_scene` (voxelizes the scene) or pass a prepared
+    :class:`BuiltScene`. Taichi must be running (``runtime.init``); if it is not,
+    the CPU backend is started.
+    """
+
+    def __init__(self, loaded, built: Optional[BuiltScene] = None):
+        runtime.ensure()
+        scene = loaded.scene
+        self.loaded = loaded
+        self.scene = scene
+        s = float(scene.spacing)
+        h = s * float(scene.sph.smoothing_ratio)
+        self.wall_layers = int(math.ceil(h / s - 1e-9))
+        if built is None:
+            built = build_particles(loaded, s ** 3, self.wall_layers)
+        self.built = built
+        lat = built.lattice
+        c0 = float(scene.sph.sound_speed or sound_speed_default(scene, built))
+        mats = scene.materials
+        rest = tuple(float(getattr(mats, k).density) for k in KIND_NAMES)
+        alpha = float(scene.sph.artificial_viscosity)
+        visc = tuple(effective_viscosity(getattr(mats, k).viscosity, getattr(mats, k).density,
+                                         alpha, c0, s) for k in KIND_NAMES)
+        self.params = SPHParams(
+            spacing=s, h=h, kappa=1.0 / (s ** 3 * lattice_kernel_sum(s, h)), sound_speed=c0,
+            rest_density=rest, viscosity=visc, gravity=tuple(float(g) for g in scene.gravity),
+            clamp_negative_pressure=bool(scene.sph.clamp_negative_pressure),
+            box_lo=tuple(float(c) for c in lat.origin),
+            box_hi=tuple(float(c) for c in lat.inner_hi))
+        self.n = built.n
+        self.particles = Particles(built.particles)
+        pad = self.wall_layers * s
+        self.grid = NeighborGrid(lat.origin - pad, lat.inner_hi + pad, h, self.n)
+        self.sph = WCSPH(self.particles, self.grid, self.params)
+        self._nu_max = max(v / r for v, r, k in zip(visc, rest, KIND_NAMES) if k in ("water", "air"))
+        self._reduce_out = ti.field(ti.f64, (len(KIND_NAMES), 3))
+        self.time = 0.0
+        self.frame = 0
+        self.steps = 0
+        self.timers = StageTimers(sync=ti.sync)
+        self.limits = None
+        self.dt = self._next_dt(a_max=float(np.linalg.norm(scene.gravity)), v_max=float(
+            np.max(np.linalg.norm(built.particles.v, axis=1))))
+        log.info("simulation: %d particles (%s), h=%.4g m, c0=%.3g m/s, dt=%.3g s", self.n,
+                 built.counts, h, c0, self.dt)
+
+    # -- stages ------------------------------------------------------------------------
+    def _neighbors(self):
+        x = self.particles.state.x
+        self.grid.build(x, self.n)
+        fields, scratch = self.particles.reordered
+        self.grid.reorder(fields, scratch, self.n)
+
+    def _next_dt(self, a_max: float, v_max: float) -> float:
+        t = self.scene.time
+        s = self.params.spacing
+        cfl = t.cfl * s / (self.params.sound_speed + v_max)
+        force = 0.25 * math.sqrt(s / a_max) if a_max > 0 else math.inf
+        viscous = 0.125 * s * s / self._nu_max if self._nu_max > 0 else math.inf
+        self.limits = StepLimits(cfl=cfl, force=force, viscous=viscous)
+        return min(t.max_dt, cfl, force, viscous)
+
+    def step(self, dt: Optional[float] = None) -> float:
+        """Advance one step of ``dt`` (default: the adaptive dt). Returns the dt used."""
+        dt = float(self.dt if dt is None else dt)
+        T = self.timers
+        T.run("neighbors", self._neighbors)
+        T.run("density", self.sph.density_pressure, self.n)
+        T.run("forces", self.sph.forces, self.n)
+        T.run("integrate", self.sph.integrate, self.n, dt)
+        stats = self.sph.stats.to_numpy()
+        self.time += dt
+        self.steps += 1
+        n_bad = int(stats[2])
+        if n_bad:
+            raise SimulationBlowUp(
+                f"blow-up in stage 'integrate' at frame {self.frame}, step {self.steps}: "
+                f"{n_bad} particles with NaN/inf position or velocity", "integrate", self.frame, n_bad)
+        self.dt = self._next_dt(a_max=float(stats[0]), v_max=float(stats[1]))
+        if self.dt < self.scene.time.min_dt:
+            raise SimulationBlowUp(
+                f"blow-up at frame {self.frame}, step {self.steps}: time step {self.dt:.3g} s fell "
+                f"below time.min_dt = {self.scene.time.min_dt:.3g} s (max |a| = {stats[0]:.3g} m/s^2)",
+                "dt", self.frame, 0)
+        return dt
+
+    def advance_frame(self) -> int:
+        """Step until the next output frame time; returns the number of steps taken."""
+        t_end = (self.frame + 1) / self.scene.time.fps
+        n = 0
+        while self.time < t_end - 1e-12:
+            remaining = t_end - self.time
+            dt = self.dt
+            if dt >= remaining:
+                dt = remaining
+            elif dt > 0.5 * remaining:
+                dt = 0.5 * remaining  # two even steps instead of one sliver
+            self.step(dt)
+            n += 1
+        self.time = t_end
+        self.frame += 1
+        return n
+
+    # -- diagnostics -------------------------------------------------------------------
+    @ti.kernel
+    def _reduce(self):
+        for k, c in self._reduce_out:
+            self._reduce_out[k, c] = 0.0
+        for i in range(self.n):
+            k = self.particles.model.kind[i]
+            if self.particles.model.obj[i] >= 0:
+                m = ti.cast(self.particles.model.m[i], ti.f64)
+                v = self.particles.state.v[i]
+                self._reduce_out[k, 0] += 1.0
+                self._reduce_out[k, 1] += m
+                self._reduce_out[k, 2] += 0.5 * m * ti.cast(v.dot(v), ti.f64)
+
+    def diagnostics(self) -> dict:
+        """Counts, mass (kg) and kinetic energy (J) per kind, walls excluded."""
+        self._reduce()
+        r = self._reduce_out.to_numpy()
+        counts = {k: int(r[i, 0]) for i, k in enumerate(KIND_NAMES)}
+        mass = {k: float(r[i, 1]) for i, k in enumerate(KIND_NAMES)}
+        fluid = [i for i, k in enumerate(KIND_NAMES) if k in ("water", "air")]
+        return {
+            "counts": counts,
+            "mass": mass,
+            "total_mass": float(sum(mass[k] for k in KIND_NAMES if k != "solid")),
+            "kinetic_energy": float(sum(r[i, 2] for i in fluid)),
+        }

@@ -1,0 +1,1 @@
+"""Weakly compressible multi-fluid SPH (Mueller et al. 2003; Domaradzki et al. 2014 eq. 2-4)."""

@@ -1,0 +1,182 @@
+"""The SPH passes: density + pressure, then forces (Domaradzki et al. 2014, eq. 2-4).
+
+Density uses the number-density form of Solenthaler & Pajarola 2008:
+delta_i = sum_j W_ij over neighbours of every kind, rho_i = m_i delta_i,
+V_i = 1 / delta_i. For one fluid this is the usual sum_j m_j W_ij; across fluids of
+very different rest density (water/air) it keeps each particle's density near its
+own rest density at interfaces, where a mass sum would mix them.
+
+Boundaries (domain walls, solid objects and, until rigid bodies exist, ice) are
+particles on the same lattice (Akinci et al. 2012): they count in delta, they get the
+fluid particle's own pressure mirrored onto them, and no-slip viscosity with zero
+velocity. The kernels are normalised on the particle lattice (factor kappa), so a
+block of particles on the lattice has exactly its rest density.
+
+Pressure force. Eq. (2) of the paper (after Mueller et al. 2003) is
+f_i = -sum_j (p_i + p_j)/2 (m_j/rho_j) grad W_ij. In the bulk sum_j V_j grad W_ij
+vanishes and sum_j V_j p_j grad W_ij is the SPH estimate of grad p, so the printed
+form yields grad p / 2: a hydrostatic column then settles at twice rho g H. We use
+the pair sum without the 1/2, f_i = -sum_j V_i V_j (p_i + p_j) grad W_ij, which is
+the consistent estimate and stays antisymmetric in i, j (momentum conserving).
+"""
+from dataclasses import dataclass
+from typing import Tuple
+
+import taichi as ti
+
+from icemelt.sph.kernels import cubic, cubic_grad
+from icemelt.sph.pressure import linear_eos
+from icemelt.sph.viscosity import pair_mean_viscous_force
+from icemelt.state import KIND_AIR, KIND_ICE, KIND_SOLID, KIND_WATER
+
+ForceAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, p=ti.f32, vol=ti.f32, mu=ti.f32)
+
+
+@dataclass(frozen=True)
+class SPHParams:
+    """Constants of the SPH passes (SI units)."""
+
+    spacing: float                 # particle spacing s (m)
+    h: float                       # kernel support radius (m)
+    kappa: float                   # lattice normalisation of W (-)
+    sound_speed: float             # c0 (m/s)
+    rest_density: Tuple[float, float, float, float]   # by kind (kg/m^3)
+    viscosity: Tuple[float, float, float, float]      # effective, by kind (Pa s)
+    gravity: Tuple[float, float, float]               # (m/s^2)
+    clamp_negative_pressure: bool
+    box_lo: Tuple[float, float, float]   # inner faces of the walls (m)
+    box_hi: Tuple[float, float, float]
+
+    @property
+    def stiffness(self) -> float:
+        """k of p = k (rho - rho0) (Pa m^3/kg) = c0^2."""
+        return self.sound_speed ** 2
+
+    @property
+    def lattice_volume(self) -> float:
+        """Volume of a boundary particle, 1/delta on a full lattice (m^3)."""
+        return self.spacing ** 3
+
+
+@ti.data_oriented
+class WCSPH:
+    """Weakly compressible SPH over a :class:`~icemelt.state.Particles` set.
+
+    ``stats`` (f32, 4): [max |a| (m/s^2), max |v| (m/s), bad particles, -], written by
+    the force and integration passes, read by the solver for dt and the blow-up guard.
+    """
+
+    def __init__(self, particles, grid, params: SPHParams):
+        self.P = particles
+        self.grid = grid
+        self.prm = params
+        self.rest_density = ti.field(ti.f32, 4)
+        self.mu = ti.field(ti.f32, 4)
+        self.stats = ti.field(ti.f32, 4)
+        for k in range(4):
+            self.rest_density[k] = params.rest_density[k]
+            self.mu[k] = params.viscosity[k]
+        self._make_tasks()
+
+    def _make_tasks(self):
+        h = self.prm.h
+        kappa = self.prm.kappa
+        P = self.P
+
+        @ti.func
+        def density_task(i, j, r_vec, r2, acc: ti.template()):
+            acc += cubic(r2, h)
+
+        @ti.func
+        def force_task(i, j, r_vec, r2, acc: ti.template()):
+            if r2 > 0.0:
+                r = ti.sqrt(r2)
+                kind_j = P.model.kind[j]
+                vol_j = P.vol[j]
+                p_j = P.p[j]
+                mu_j = self.mu[kind_j]
+                v_j = P.state.v[j]
+                if kind_j == KIND_SOLID or kind_j == KIND_ICE:
+                    p_j = 0.0            # boundary term -V_i V_b p_i grad W (Akinci 2012)
+                    mu_j = acc.mu        # no-slip wall: the fluid's own viscosity
+                    v_j = ti.Vector([0.0, 0.0, 0.0])
+                grad = kappa * cubic_grad(r_vec, r, h)
+                # eq. (2) without its 1/2, times V_i for a force (N); see module docstring
+                acc.f += -(acc.p + p_j) * acc.vol * vol_j * grad
+                acc.f += pair_mean_viscous_force(acc.mu, mu_j, acc.vol, vol_j, acc.v - v_j,
+                                                 r_vec, r2, grad, h)
+
+        self._density_task = density_task
+        self._force_task = force_task
+
+    @ti.func
+    def _moves(self, kind):
+        return kind == KIND_WATER or kind == KIND_AIR
+
+    @ti.kernel
+    def density_pressure(self, n: ti.i32):
+        """rho, V and p of every particle (one pass over neighbours)."""
+        for i in range(n):
+            kind = self.P.model.kind[i]
+            rho0 = self.rest_density[kind]
+            if self._moves(kind):
+                delta = 0.0
+                self.grid.for_each_neighbor(i, self.P.state.x, ti.static(self.prm.h),
+                                            self._density_task, delta)
+                delta *= ti.static(self.prm.kappa)
+                rho = self.P.model.m[i] * delta
+                self.P.rho[i] = rho
+                self.P.vol[i] = 1.0 / delta
+                self.P.p[i] = linear_eos(rho, rho0, ti.static(self.prm.stiffness),
+                                         ti.static(self.prm.clamp_negative_pressure))
+            else:
+                self.P.rho[i] = rho0
+                self.P.vol[i] = 1.0 * self.prm.lattice_volume
+                self.P.p[i] = 0.0
+
+    @ti.kernel
+    def forces(self, n: ti.i32):
+        """Acceleration of every fluid particle: pressure, viscosity, gravity."""
+        self.stats[0] = 0.0
+        g = ti.Vector(ti.static(self.prm.gravity))
+        for i in range(n):
+            kind = self.P.model.kind[i]
+            a = ti.Vector([0.0, 0.0, 0.0])
+            if self._moves(kind):
+                acc = ForceAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=self.P.state.v[i],
+                               p=self.P.p[i], vol=self.P.vol[i], mu=self.mu[kind])
+                self.grid.for_each_neighbor(i, self.P.state.x, ti.static(self.prm.h),
+                                            self._force_task, acc)
+                a = acc.f / self.P.model.m[i] + g
+                ti.atomic_max(self.stats[0], a.norm())
+            self.P.a[i] = a
+
+    @ti.kernel
+    def integrate(self, n: ti.i32, dt: ti.f32):
+        """Symplectic Euler for fluid particles; walls are a backstop, not the boundary."""
+        self.stats[1] = 0.0
+        self.stats[2] = 0.0
+        lo = ti.Vector(ti.static(self.prm.box_lo))
+        hi = ti.Vector(ti.static(self.prm.box_hi))
+        for i in range(n):
+            if self._moves(self.P.model.kind[i]):
+                v = self.P.state.v[i] + dt * self.P.a[i]
+                x = self.P.state.x[i] + dt * v
+                bad = 0
+                for d in ti.static(range(3)):
+                    # exponent bits all set = inf or NaN; immune to fast-math folding
+                    if (ti.bit_cast(x[d], ti.i32) & 0x7F800000) == 0x7F800000:
+                        bad = 1
+                    if (ti.bit_cast(v[d], ti.i32) & 0x7F800000) == 0x7F800000:
+                        bad = 1
+                    if x[d] < lo[d]:
+                        x[d] = lo[d]
+                        v[d] = ti.max(v[d], 0.0)
+                    if x[d] > hi[d]:
+                        x[d] = hi[d]
+                        v[d] = ti.min(v[d], 0.0)
+                if bad:
+                    ti.atomic_add(self.stats[2], 1.0)
+                self.P.state.v[i] = v
+                self.P.state.x[i] = x
+                ti.atomic_max(self.stats[1], v.norm())

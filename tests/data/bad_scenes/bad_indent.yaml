@@ -1,0 +1,3 @@
+time:
+  fps: 30
+ frames: 3

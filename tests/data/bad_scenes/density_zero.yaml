@@ -1,0 +1,2 @@
+materials:
+  water: {density: 0}

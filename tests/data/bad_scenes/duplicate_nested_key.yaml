@@ -1,0 +1,4 @@
+time:
+  fps: 30
+  frames: 10
+  fps: 60

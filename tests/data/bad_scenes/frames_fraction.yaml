@@ -1,0 +1,1 @@
+time: {frames: 2.5}

@@ -1,0 +1,1 @@
+gravity: [0, 0, .nan]

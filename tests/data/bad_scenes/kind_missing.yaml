@@ -1,0 +1,2 @@
+objects:
+  - primitive: {type: sphere, radius: 0.1}

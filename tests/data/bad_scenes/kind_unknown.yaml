@@ -1,0 +1,3 @@
+objects:
+  - kind: lava
+    primitive: {type: sphere, radius: 0.1}

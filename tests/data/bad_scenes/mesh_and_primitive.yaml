@@ -1,0 +1,4 @@
+objects:
+  - kind: ice
+    mesh: ../meshes/cube.obj
+    primitive: {type: sphere, radius: 0.1}

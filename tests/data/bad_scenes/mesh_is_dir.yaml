@@ -1,0 +1,3 @@
+objects:
+  - kind: ice
+    mesh: ../meshes

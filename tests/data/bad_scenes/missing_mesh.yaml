@@ -1,0 +1,3 @@
+objects:
+  - kind: ice
+    mesh: no_such_mesh.obj

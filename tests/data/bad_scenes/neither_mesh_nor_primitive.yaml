@@ -1,0 +1,3 @@
+objects:
+  - kind: ice
+    position: [0.5, 0.5, 0.5]

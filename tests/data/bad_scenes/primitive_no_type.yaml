@@ -1,0 +1,3 @@
+objects:
+  - kind: ice
+    primitive: {radius: 0.1}

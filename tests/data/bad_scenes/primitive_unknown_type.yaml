@@ -1,0 +1,3 @@
+objects:
+  - kind: ice
+    primitive: {type: cone, radius: 0.1}

@@ -1,0 +1,1 @@
+spacing: !!python/object/apply:os.getcwd []

@@ -1,0 +1,4 @@
+objects:
+  - kind: ice
+    primitive: {type: sphere, radius: 0.1}
+    scale: -2

@@ -1,0 +1,3 @@
+spacing: -1
+time: {fps: 0}
+colour: blue

@@ -1,0 +1,1 @@
+spacing: 0

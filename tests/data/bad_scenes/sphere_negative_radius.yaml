@@ -1,0 +1,3 @@
+objects:
+  - kind: ice
+    primitive: {type: sphere, radius: -1}

@@ -1,0 +1,3 @@
+spacing: 0.02
+---
+spacing: 0.03

@@ -1,0 +1,2 @@
+spacing: 0.02
+colour: blue
