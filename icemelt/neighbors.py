@@ -32,12 +32,16 @@ class NeighborGrid:
     in range for any position (including inf; NaN lands in cell 0).
     """
 
-    def __init__(self, lo, hi, cell_size: float, capacity: int):
+    def __init__(self, lo, hi, h: float, capacity: int, cells_per_h: int = 2,
+                 max_neighbors: int = 0):
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
-        if cell_size <= 0:
-            raise ValueError("cell_size must be positive")
-        self.cell_size = float(cell_size)
+        if h <= 0:
+            raise ValueError("h must be positive")
+        self.cells_per_h = int(cells_per_h)
+        cell_size = float(h) / self.cells_per_h * (1.0 + 1e-6)
+        self.cell_size = cell_size
+        self.max_neighbors = int(max_neighbors)
         dims = np.maximum(np.ceil((hi - lo) / cell_size).astype(np.int64), 1) + 2
         self.origin = lo - cell_size  # one padding cell below lo
         self.dims = tuple(int(d) for d in dims)
@@ -51,7 +55,10 @@ class NeighborGrid:
         self.block_sum = ti.field(ti.i32, self.n_blocks + 1)
         self.key = ti.field(ti.i32, self.capacity)
         self.slot = ti.field(ti.i32, self.capacity)
-        self.n = ti.field(ti.i32, ())
+        self.overflow = ti.field(ti.i32, ())
+        if self.max_neighbors > 0:
+            self.nbr = ti.field(ti.i32, self.capacity * self.max_neighbors)
+            self.nbr_count = ti.field(ti.i32, self.capacity)
         self._inv = 1.0 / self.cell_size
         self._o = tuple(float(c) for c in self.origin)
 
@@ -129,27 +136,64 @@ class NeighborGrid:
             self._scatter(f, s, n)
             self._copy(s, f, n)
 
-    # -- the neighbour loop ----------------------------------------------------------
+    # -- neighbour loops ---------------------------------------------------------------
     @ti.func
-    def for_each_neighbor(self, i, x: ti.template(), h: ti.template(), task: ti.template(),
-                          ret: ti.template()):
-        """Call ``task(i, j, r_vec, r2, ret)`` for every j with |x_i - x_j| < h, j == i included.
-
-        ``r_vec = x[i] - x[j]``. ``ret`` is passed by reference for accumulation.
-        Requires the particles to be sorted (``build`` then ``reorder``) and
-        h <= cell_size.
-        """
+    def _walk(self, i, x: ti.template(), h: ti.template(), task: ti.template(), ret: ti.template(),
+              store: ti.template()):
         xi = x[i]
         c = self.cell_of(xi)
-        x0 = ti.max(c[0] - 1, 0)
-        x1 = ti.min(c[0] + 1, ti.static(self.dims[0] - 1))
-        for row in range(9):
-            cy = c[1] + row % 3 - 1
-            cz = c[2] + row // 3 - 1
+        m = ti.static(self.cells_per_h)
+        x0 = ti.max(c[0] - m, 0)
+        x1 = ti.min(c[0] + m, ti.static(self.dims[0] - 1))
+        count = 0
+        for row in range(ti.static((2 * m + 1) ** 2)):
+            cy = c[1] + row % (2 * m + 1) - m
+            cz = c[2] + row // (2 * m + 1) - m
             if 0 <= cy < ti.static(self.dims[1]) and 0 <= cz < ti.static(self.dims[2]):
                 base = (cz * ti.static(self.dims[1]) + cy) * ti.static(self.dims[0])
                 for j in range(self.cell_start[base + x0], self.cell_start[base + x1 + 1]):
                     r_vec = xi - x[j]
                     r2 = r_vec.dot(r_vec)
                     if r2 < h * h:
+                        if ti.static(store):
+                            if count < ti.static(self.max_neighbors):
+                                self.nbr[i * ti.static(self.max_neighbors) + count] = j
+                            count += 1
                         task(i, j, r_vec, r2, ret)
+        if ti.static(store):
+            self.nbr_count[i] = count
+            if count > ti.static(self.max_neighbors):
+                ti.atomic_add(self.overflow[None], 1)
+
+    @ti.func
+    def scan(self, i, x: ti.template(), h: ti.template(), task: ti.template(), ret: ti.template()):
+        """Call ``task(i, j, r_vec, r2, ret)`` for every j with |x_i - x_j| < h, j == i included,
+        found by walking the grid cells around x_i.
+
+        ``r_vec = x[i] - x[j]``; ``ret`` is passed by reference for accumulation.
+        Requires the particles to be sorted (``build`` then ``reorder``) and
+        h <= cell_size * cells_per_h.
+        """
+        self._walk(i, x, h, task, ret, False)
+
+    @ti.func
+    def gather(self, i, x: ti.template(), h: ti.template(), task: ti.template(), ret: ti.template()):
+        """:meth:`scan` that also stores i's neighbour list for :meth:`for_each_neighbor`.
+
+        A list holds at most ``max_neighbors``; particles with more are counted in
+        ``overflow`` (the solver stops with a message) .
+        """
+        self._walk(i, x, h, task, ret, True)
+
+    @ti.func
+    def for_each_neighbor(self, i, x: ti.template(), task: ti.template(), ret: ti.template()):
+        """Call ``task(i, j, r_vec, r2, ret)`` for every j in i's gathered list (this step).
+
+        The neighbour loop of every pass after the list was gathered.
+        """
+        xi = x[i]
+        base = i * ti.static(self.max_neighbors)
+        for k in range(ti.min(self.nbr_count[i], ti.static(self.max_neighbors))):
+            j = self.nbr[base + k]
+            r_vec = xi - x[j]
+            task(i, j, r_vec, r_vec.dot(r_vec), ret)

@@ -2,7 +2,8 @@
 
 One step, always in this order:
   1. neighbours  grid keys, counting sort, reorder particle arrays by cell
-  2. density     rho, V and p of every particle (eq. 2 / eq. 4 equations of state)
+  2. density     rho, V and p of every particle (eq. 2 / eq. 4 equations of state),
+                 then the boundary particles' pressure from the fluid next to them
   3. forces      pressure (eq. 2), pair-mean viscosity (eq. 3), gravity
   4. integrate   symplectic Euler for fluid particles, domain backstop
   5. dt          next step from the CFL, force and viscosity limits
@@ -18,14 +19,21 @@ import taichi as ti
 
 from icemelt import runtime
 from icemelt.neighbors import NeighborGrid
-from icemelt.scene.build import BuiltScene, build_particles, sound_speed_default
+from icemelt.scene.build import (BuiltScene, build_particles, memory_estimate_bytes,
+                                 sound_speed_default)
 from icemelt.sph.kernels import lattice_kernel_sum
 from icemelt.sph.viscosity import effective_viscosity
 from icemelt.sph.wcsph import SPHParams, WCSPH
-from icemelt.state import KIND_NAMES, KIND_SOLID, Particles
+from icemelt.state import KIND_AIR, KIND_NAMES, KIND_WATER, Particles
 from icemelt.timing import StageTimers
 
 log = logging.getLogger(__name__)
+
+#: Grid cells per support radius: 2 walks 25 rows of 5 cells (125 candidate lattice
+#: sites), 1 walks 9 rows of 3 cells (216 sites).
+CELLS_PER_H = 2
+#: Length of a particle's neighbour list; about 33 at rest with h = 2 spacings.
+MAX_NEIGHBORS = 96
 
 
 class SimulationBlowUp(RuntimeError):
@@ -37,63 +45,109 @@ class SimulationBlowUp(RuntimeError):
 
 
 @dataclass
+class Plan:
+    """Everything decided before any simulation field is allocated.
+
+    ``built`` holds the particles (numpy), ``params`` the SPH constants, ``dt0`` the
+    first time step (s), ``memory_bytes`` the estimated device memory.
+    """
+
+    built: BuiltScene
+    params: SPHParams
+    wall_layers: int
+    dt0: float
+    memory_bytes: int
+    grid_cells: int
+
+
+def plan(loaded) -> Plan:
+    """Voxelize ``loaded`` (a LoadedScene) and fix the SPH constants; allocates no fields."""
+    runtime.ensure()
+    scene = loaded.scene
+    s = float(scene.spacing)
+    h = s * float(scene.sph.smoothing_ratio)
+    wall_layers = int(math.ceil(h / s - 1e-9))
+    built = build_particles(loaded, s ** 3, wall_layers)
+    lat = built.lattice
+    c0 = float(scene.sph.sound_speed or sound_speed_default(scene, built))
+    mats = scene.materials
+    rest = tuple(float(getattr(mats, k).density) for k in KIND_NAMES)
+    alpha = float(scene.sph.artificial_viscosity)
+    visc = tuple(effective_viscosity(getattr(mats, k).viscosity, getattr(mats, k).density,
+                                     alpha, c0, s) for k in KIND_NAMES)
+    params = SPHParams(
+        spacing=s, h=h, kappa=1.0 / (s ** 3 * lattice_kernel_sum(s, h)), sound_speed=c0,
+        rest_density=rest, viscosity=visc, gravity=tuple(float(g) for g in scene.gravity),
+        clamp_negative_pressure=bool(scene.sph.clamp_negative_pressure),
+        box_lo=tuple(float(c) for c in lat.origin),
+        box_hi=tuple(float(c) for c in lat.inner_hi))
+    pad = wall_layers * s
+    dims = np.ceil((lat.inner_hi - lat.origin + 2 * pad) / h) + 2
+    cells = int(np.prod(dims))
+    limits = step_limits(params, scene.time, a_max=float(np.linalg.norm(scene.gravity)),
+                         v_max=float(np.max(np.linalg.norm(built.particles.v, axis=1))))
+    return Plan(built=built, params=params, wall_layers=wall_layers, dt0=limits.dt,
+                memory_bytes=memory_estimate_bytes(built.n, cells), grid_cells=cells)
+
+
+@dataclass
 class StepLimits:
-    """Time-step limits of the last step (s)."""
+    """Time-step limits (s): CFL (sound + flow), force, viscous; ``dt`` the smallest."""
 
     cfl: float
     force: float
     viscous: float
+    dt: float
+
+
+def step_limits(params: SPHParams, time_cfg, a_max: float, v_max: float) -> StepLimits:
+    """dt <= cfl s / (c0 + v_max), 0.25 sqrt(s / a_max), 0.125 s^2 / nu_max, time.max_dt
+    (Monaghan 1992; Morris et al. 1997), s the spacing (= smoothing length)."""
+    s = params.spacing
+    nu = max(params.viscosity[k] / params.rest_density[k] for k in (KIND_WATER, KIND_AIR))
+    cfl = time_cfg.cfl * s / (params.sound_speed + v_max)
+    force = 0.25 * math.sqrt(s / a_max) if a_max > 0 else math.inf
+    viscous = 0.125 * s * s / nu if nu > 0 else math.inf
+    return StepLimits(cfl=cfl, force=force, viscous=viscous,
+                      dt=min(time_cfg.max_dt, cfl, force, viscous))
 
 
 @ti.data_oriented
 class Simulation:
     """A scene's particles on Taichi and the step loop.
 
-    Build with :meth:`from_scene` (voxelizes the scene) or pass a prepared
-    :class:`BuiltScene`. Taichi must be running (``runtime.init``); if it is not,
+    ``Simulation(loaded)`` voxelizes the scene (see :func:`plan`); pass a ``plan`` made
+    earlier to skip that. Taichi must be running (``runtime.init``); if it is not,
     the CPU backend is started.
     """
 
-    def __init__(self, loaded, built: Optional[BuiltScene] = None):
+    def __init__(self, loaded, plan_: Optional[Plan] = None):
         runtime.ensure()
-        scene = loaded.scene
+        if plan_ is None:
+            plan_ = plan(loaded)
         self.loaded = loaded
-        self.scene = scene
-        s = float(scene.spacing)
-        h = s * float(scene.sph.smoothing_ratio)
-        self.wall_layers = int(math.ceil(h / s - 1e-9))
-        if built is None:
-            built = build_particles(loaded, s ** 3, self.wall_layers)
-        self.built = built
-        lat = built.lattice
-        c0 = float(scene.sph.sound_speed or sound_speed_default(scene, built))
-        mats = scene.materials
-        rest = tuple(float(getattr(mats, k).density) for k in KIND_NAMES)
-        alpha = float(scene.sph.artificial_viscosity)
-        visc = tuple(effective_viscosity(getattr(mats, k).viscosity, getattr(mats, k).density,
-                                         alpha, c0, s) for k in KIND_NAMES)
-        self.params = SPHParams(
-            spacing=s, h=h, kappa=1.0 / (s ** 3 * lattice_kernel_sum(s, h)), sound_speed=c0,
-            rest_density=rest, viscosity=visc, gravity=tuple(float(g) for g in scene.gravity),
-            clamp_negative_pressure=bool(scene.sph.clamp_negative_pressure),
-            box_lo=tuple(float(c) for c in lat.origin),
-            box_hi=tuple(float(c) for c in lat.inner_hi))
-        self.n = built.n
-        self.particles = Particles(built.particles)
+        self.scene = loaded.scene
+        self.plan = plan_
+        self.built = plan_.built
+        self.params = plan_.params
+        self.wall_layers = plan_.wall_layers
+        lat = self.built.lattice
+        s = self.params.spacing
+        self.n = self.built.n
+        self.particles = Particles(self.built.particles)
         pad = self.wall_layers * s
-        self.grid = NeighborGrid(lat.origin - pad, lat.inner_hi + pad, h, self.n)
+        self.grid = NeighborGrid(lat.origin - pad, lat.inner_hi + pad, self.params.h, self.n,
+                                 cells_per_h=CELLS_PER_H, max_neighbors=MAX_NEIGHBORS)
         self.sph = WCSPH(self.particles, self.grid, self.params)
-        self._nu_max = max(v / r for v, r, k in zip(visc, rest, KIND_NAMES) if k in ("water", "air"))
         self._reduce_out = ti.field(ti.f64, (len(KIND_NAMES), 3))
         self.time = 0.0
         self.frame = 0
         self.steps = 0
         self.timers = StageTimers(sync=ti.sync)
+        self.dt = plan_.dt0
         self.limits = None
-        self.dt = self._next_dt(a_max=float(np.linalg.norm(scene.gravity)), v_max=float(
-            np.max(np.linalg.norm(built.particles.v, axis=1))))
         log.info("simulation: %d particles (%s), h=%.4g m, c0=%.3g m/s, dt=%.3g s", self.n,
-                 built.counts, h, c0, self.dt)
+                 self.built.counts, self.params.h, self.params.sound_speed, self.dt)
 
     # -- stages ------------------------------------------------------------------------
     def _neighbors(self):
@@ -103,13 +157,8 @@ class Simulation:
         self.grid.reorder(fields, scratch, self.n)
 
     def _next_dt(self, a_max: float, v_max: float) -> float:
-        t = self.scene.time
-        s = self.params.spacing
-        cfl = t.cfl * s / (self.params.sound_speed + v_max)
-        force = 0.25 * math.sqrt(s / a_max) if a_max > 0 else math.inf
-        viscous = 0.125 * s * s / self._nu_max if self._nu_max > 0 else math.inf
-        self.limits = StepLimits(cfl=cfl, force=force, viscous=viscous)
-        return min(t.max_dt, cfl, force, viscous)
+        self.limits = step_limits(self.params, self.scene.time, a_max, v_max)
+        return self.limits.dt
 
     def step(self, dt: Optional[float] = None) -> float:
         """Advance one step of ``dt`` (default: the adaptive dt). Returns the dt used."""
@@ -117,6 +166,7 @@ class Simulation:
         T = self.timers
         T.run("neighbors", self._neighbors)
         T.run("density", self.sph.density_pressure, self.n)
+        T.run("boundary", self.sph.boundary_pressure, self.n)
         T.run("forces", self.sph.forces, self.n)
         T.run("integrate", self.sph.integrate, self.n, dt)
         stats = self.sph.stats.to_numpy()

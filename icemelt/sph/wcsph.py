@@ -7,9 +7,12 @@ very different rest density (water/air) it keeps each particle's density near it
 own rest density at interfaces, where a mass sum would mix them.
 
 Boundaries (domain walls, solid objects and, until rigid bodies exist, ice) are
-particles on the same lattice (Akinci et al. 2012): they count in delta, they get the
-fluid particle's own pressure mirrored onto them, and no-slip viscosity with zero
-velocity. The kernels are normalised on the particle lattice (factor kappa), so a
+particles on the same lattice (Akinci et al. 2012): they count in delta, carry a
+pressure extrapolated from the fluid around them with the hydrostatic correction of
+Adami, Hu & Adams 2012, and act with no-slip viscosity at zero velocity. (Mirroring
+the fluid particle's own pressure onto the wall, p_b = p_i, is not a field and so not
+conservative: a hydrostatic tank gained kinetic energy; one-sided p_i alone is stable
+but doubles the pressure of the first layer.) The kernels are normalised on the particle lattice (factor kappa), so a
 block of particles on the lattice has exactly its rest density.
 
 Pressure force. Eq. (2) of the paper (after Mueller et al. 2003) is
@@ -29,6 +32,7 @@ from icemelt.sph.pressure import linear_eos
 from icemelt.sph.viscosity import pair_mean_viscous_force
 from icemelt.state import KIND_AIR, KIND_ICE, KIND_SOLID, KIND_WATER
 
+WallAcc = ti.types.struct(w=ti.f32, pw=ti.f32, rw=ti.math.vec3)
 ForceAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, p=ti.f32, vol=ti.f32, mu=ti.f32)
 
 
@@ -73,6 +77,7 @@ class WCSPH:
         self.rest_density = ti.field(ti.f32, 4)
         self.mu = ti.field(ti.f32, 4)
         self.stats = ti.field(ti.f32, 4)
+        self.active = ti.field(ti.i32, particles.n)
         for k in range(4):
             self.rest_density[k] = params.rest_density[k]
             self.mu[k] = params.viscosity[k]
@@ -86,6 +91,8 @@ class WCSPH:
         @ti.func
         def density_task(i, j, r_vec, r2, acc: ti.template()):
             acc += cubic(r2, h)
+            if not self._moves(P.model.kind[j]):
+                self.active[j] = 1  # this boundary particle needs a pressure this step
 
         @ti.func
         def force_task(i, j, r_vec, r2, acc: ti.template()):
@@ -97,7 +104,6 @@ class WCSPH:
                 mu_j = self.mu[kind_j]
                 v_j = P.state.v[j]
                 if kind_j == KIND_SOLID or kind_j == KIND_ICE:
-                    p_j = 0.0            # boundary term -V_i V_b p_i grad W (Akinci 2012)
                     mu_j = acc.mu        # no-slip wall: the fluid's own viscosity
                     v_j = ti.Vector([0.0, 0.0, 0.0])
                 grad = kappa * cubic_grad(r_vec, r, h)
@@ -106,7 +112,16 @@ class WCSPH:
                 acc.f += pair_mean_viscous_force(acc.mu, mu_j, acc.vol, vol_j, acc.v - v_j,
                                                  r_vec, r2, grad, h)
 
+        @ti.func
+        def wall_pressure_task(i, j, r_vec, r2, acc: ti.template()):
+            if self._moves(P.model.kind[j]):
+                w = cubic(r2, h)
+                acc.w += w
+                acc.pw += P.p[j] * w
+                acc.rw += (P.rho[j] * w) * r_vec
+
         self._density_task = density_task
+        self._wall_pressure_task = wall_pressure_task
         self._force_task = force_task
 
     @ti.func
@@ -121,8 +136,8 @@ class WCSPH:
             rho0 = self.rest_density[kind]
             if self._moves(kind):
                 delta = 0.0
-                self.grid.for_each_neighbor(i, self.P.state.x, ti.static(self.prm.h),
-                                            self._density_task, delta)
+                self.grid.gather(i, self.P.state.x, ti.static(self.prm.h),
+                                 self._density_task, delta)
                 delta *= ti.static(self.prm.kappa)
                 rho = self.P.model.m[i] * delta
                 self.P.rho[i] = rho
@@ -135,6 +150,26 @@ class WCSPH:
                 self.P.p[i] = 0.0
 
     @ti.kernel
+    def boundary_pressure(self, n: ti.i32):
+        """Pressure of boundary particles extrapolated from the fluid (Adami et al. 2012).
+
+        p_b = (sum_f p_f W_bf + g . sum_f rho_f (x_b - x_f) W_bf) / sum_f W_bf
+        """
+        g = ti.Vector(ti.static(self.prm.gravity))
+        for i in range(n):
+            if self.active[i]:
+                self.active[i] = 0
+                acc = WallAcc(w=0.0, pw=0.0, rw=ti.Vector([0.0, 0.0, 0.0]))
+                self.grid.scan(i, self.P.state.x, ti.static(self.prm.h),
+                               self._wall_pressure_task, acc)
+                p = 0.0
+                if acc.w > 0.0:
+                    p = (acc.pw + g.dot(acc.rw)) / acc.w
+                    if ti.static(self.prm.clamp_negative_pressure):
+                        p = ti.max(p, 0.0)
+                self.P.p[i] = p
+
+    @ti.kernel
     def forces(self, n: ti.i32):
         """Acceleration of every fluid particle: pressure, viscosity, gravity."""
         self.stats[0] = 0.0
@@ -145,8 +180,7 @@ class WCSPH:
             if self._moves(kind):
                 acc = ForceAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=self.P.state.v[i],
                                p=self.P.p[i], vol=self.P.vol[i], mu=self.mu[kind])
-                self.grid.for_each_neighbor(i, self.P.state.x, ti.static(self.prm.h),
-                                            self._force_task, acc)
+                self.grid.for_each_neighbor(i, self.P.state.x, self._force_task, acc)
                 a = acc.f / self.P.model.m[i] + g
                 ti.atomic_max(self.stats[0], a.norm())
             self.P.a[i] = a

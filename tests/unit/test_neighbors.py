@@ -1,0 +1,152 @@
+"""Neighbour grid: counting sort and neighbour lists against brute force."""
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import taichi as ti
+
+from icemelt.neighbors import NeighborGrid
+from icemelt.state import ParticleArrays, Particles
+
+H = 0.05
+
+
+def _particles(x):
+    n = len(x)
+    return Particles(ParticleArrays(
+        x=x.astype(np.float32), v=np.zeros((n, 3), np.float32), m=np.ones(n, np.float32),
+        kind=np.zeros(n, np.int32), obj=np.arange(n, dtype=np.int32)))
+
+
+def _gather_lists(x, lo, hi, cells_per_h):
+    P = _particles(x)
+    n = P.n
+    G = NeighborGrid(lo, hi, H, n, cells_per_h=cells_per_h, max_neighbors=256)
+    G.build(P.state.x, n)
+    fields, scratch = P.reordered
+    G.reorder(fields, scratch, n)
+    dens = ti.field(ti.f32, n)
+
+    @ti.func
+    def count_task(i, j, r_vec, r2, acc: ti.template()):
+        acc += 1.0
+
+    @ti.kernel
+    def gather_k():
+        for i in range(n):
+            c = 0.0
+            G.gather(i, P.state.x, H, count_task, c)
+            dens[i] = c
+
+    gather_k()
+    order = P.model.obj.to_numpy()  # original index of each sorted particle
+    counts = G.nbr_count.to_numpy()
+    nbr = G.nbr.to_numpy().reshape(n, -1)
+    lists = {}
+    for i in range(n):
+        lists[order[i]] = set(order[nbr[i, :counts[i]]].tolist())
+    assert np.array_equal(dens.to_numpy(), counts.astype(np.float32))
+    assert G.overflow[None] == 0
+    return P, G, order, lists
+
+
+def _brute_force(x):
+    x = x.astype(np.float32)
+    d = x[:, None, :] - x[None, :, :]
+    r2 = (d.astype(np.float64) ** 2).sum(-1)
+    near = r2 < H * H
+    ambiguous = np.abs(r2 - H * H) < 1e-5 * H * H  # float32 rounding at the rim
+    return near, ambiguous
+
+
+def _compare(x, lists):
+    near, amb = _brute_force(x)
+    for i in range(len(x)):
+        want = set(np.nonzero(near[i])[0].tolist())
+        got = lists[i]
+        diff = want.symmetric_difference(got)
+        assert all(amb[i, j] for j in diff), f"particle {i}: differs at {sorted(diff)[:5]}"
+        assert i in got
+
+
+@pytest.mark.parametrize("cells_per_h", [1, 2])
+def test_random_particles_match_brute_force(cells_per_h):
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0.0, 0.4, size=(1500, 3))
+    P, G, order, lists = _gather_lists(x, [0, 0, 0], [0.4, 0.4, 0.4], cells_per_h)
+    _compare(x, lists)
+    assert np.mean([len(v) for v in lists.values()]) > 3
+
+
+def test_clustered_and_out_of_box_particles():
+    rng = np.random.default_rng(1)
+    blobs = [rng.normal(c, 0.02, size=(200, 3)) for c in ([0.05, 0.05, 0.05], [0.2, 0.3, 0.1])]
+    edges = rng.uniform(-0.02, 0.42, size=(300, 3))  # straddling and past the box walls
+    corner = np.array([[0.0, 0.0, 0.0], [0.4, 0.4, 0.4], [-1.0, 0.2, 0.2], [5.0, 5.0, 5.0]])
+    x = np.concatenate(blobs + [edges, corner])
+    P, G, order, lists = _gather_lists(x, [0, 0, 0], [0.4, 0.4, 0.4], 2)
+    _compare(x, lists)
+    keys = G.key.to_numpy()
+    assert keys.min() >= 0 and keys.max() < G.n_cells
+
+
+def test_sort_is_a_permutation_into_cell_ranges():
+    rng = np.random.default_rng(2)
+    x = rng.uniform(0.0, 0.3, size=(4000, 3))
+    P = _particles(x)
+    G = NeighborGrid([0, 0, 0], [0.3, 0.3, 0.3], H, P.n, cells_per_h=2, max_neighbors=0)
+    G.build(P.state.x, P.n)
+    fields, scratch = P.reordered
+    G.reorder(fields, scratch, P.n)
+    order = P.model.obj.to_numpy()
+    assert np.array_equal(np.sort(order), np.arange(P.n))
+    xs = P.state.x.to_numpy()
+    assert np.array_equal(xs, x.astype(np.float32)[order])
+    start = G.cell_start.to_numpy()
+    assert np.all(np.diff(start) >= 0) and start[-1] == P.n
+    # every sorted particle lies in the cell whose range holds it
+    cell = np.clip(((xs - G.origin) / G.cell_size).astype(int), 0, np.array(G.dims) - 1)
+    key = (cell[:, 2] * G.dims[1] + cell[:, 1]) * G.dims[0] + cell[:, 0]
+    idx = np.arange(P.n)
+    assert np.all((start[key] <= idx) & (idx < start[key + 1]))
+
+
+def test_no_out_of_range_access_in_debug_mode(tmp_path):
+    """Bounds-checked run (Taichi debug mode) with particles at, past and far from the walls."""
+    code = textwrap.dedent("""
+        import numpy as np, taichi as ti
+        from icemelt import runtime
+        runtime.init("cpu", debug=True)
+        from icemelt.neighbors import NeighborGrid
+        from icemelt.state import ParticleArrays, Particles
+        x = np.array([[0, 0, 0], [0.4, 0.4, 0.4], [-0.05, 0.2, 0.2], [0.45, 0.41, -0.3],
+                      [1e6, -1e6, 0], [np.inf, 0, 0], [np.nan, 0.1, 0.1], [0.2, 0.2, 0.2]],
+                     np.float32)
+        n = len(x)
+        P = Particles(ParticleArrays(x=x, v=np.zeros_like(x), m=np.ones(n, np.float32),
+                                     kind=np.zeros(n, np.int32), obj=np.arange(n, dtype=np.int32)))
+        G = NeighborGrid([0, 0, 0], [0.4, 0.4, 0.4], 0.05, n, cells_per_h=2, max_neighbors=16)
+        @ti.func
+        def t(i, j, r, r2, acc: ti.template()):
+            acc += 1
+        @ti.kernel
+        def k():
+            for i in range(n):
+                c = 0
+                G.gather(i, P.state.x, 0.05, t, c)
+        G.build(P.state.x, n)
+        f, s = P.reordered
+        G.reorder(f, s, n)
+        k()
+        ti.sync()
+        keys = G.key.to_numpy()
+        assert keys.min() >= 0 and keys.max() < G.n_cells
+        print("OK")
+    """)
+    script = tmp_path / "debug_grid.py"  # Taichi reads kernel source from a file
+    script.write_text(code)
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "OK" in r.stdout
