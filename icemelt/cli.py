@@ -1,0 +1,292 @@
+"""The ``icemelt`` command line: parse arguments, load the scene, drive the frames.
+
+Orchestration only: scene rules live in :mod:`icemelt.scene`, the physics in
+:mod:`icemelt.solver`, every file format in :mod:`icemelt.io`. This is the one
+module that prints; the library logs. See docs/cli.md for commands, flags, exit
+codes and the output folder.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import logging
+import math
+import sys
+import time
+from pathlib import Path
+from typing import List, Optional, Sequence
+
+from icemelt import __version__, runtime
+from icemelt.io import RunDir, RunDirError, frame_record
+from icemelt.scene import SceneError, load_scene, resolved_yaml
+
+log = logging.getLogger(__name__)
+
+EXIT_OK, EXIT_IO, EXIT_USAGE, EXIT_BLOWUP, EXIT_INTERRUPT = 0, 1, 2, 3, 130
+EXPORT_FORMATS = ("npz", "ply")
+MAX_FRAMES = 1_000_000  # as scene.time.frames allows
+_CPU_ARCHES = ("x64", "arm64")
+_GPU_ARCHES = ("cuda", "vulkan", "metal", "opengl", "gles", "dx11", "dx12", "amdgpu")
+
+
+def default_scene() -> Path:
+    """The shipped default scene, in the ``scenes/`` folder of the source tree."""
+    return Path(__file__).resolve().parents[1] / "scenes" / "dam_break.yaml"
+
+
+class UsageError(Exception):
+    """A bad command line (message is one line)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """Argument errors raise UsageError instead of printing usage and exiting."""
+
+    def error(self, message):
+        raise UsageError(" ".join(str(message).split()))
+
+
+def _frames(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 1 <= n <= MAX_FRAMES:
+        raise argparse.ArgumentTypeError(f"must be between 1 and {MAX_FRAMES}, got {n}")
+    return n
+
+
+def _export(text: str) -> List[str]:
+    names = [w.strip().lower() for w in text.split(",") if w.strip()]
+    bad = [w for w in names if w not in EXPORT_FORMATS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown format {bad[0]!r} (choose from {', '.join(EXPORT_FORMATS)})" if bad
+            else f"give a comma-separated list of {', '.join(EXPORT_FORMATS)}")
+    return list(dict.fromkeys(names))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    common = _Parser(add_help=False)
+    common.add_argument("--arch", choices=runtime.ARCHES, default="cpu",
+                        help="Taichi backend (default: cpu)")
+    common.add_argument("-v", "--verbose", action="store_true",
+                        help="log progress of the library (INFO) to stderr")
+    parser = _Parser(prog="icemelt", description="Particle simulation of ice melting in "
+                     "air and water, on Taichi.")
+    parser.add_argument("--version", action="version", version=f"icemelt {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    run = sub.add_parser("run", parents=[common], help="simulate a scene and write its frames",
+                         description="Simulate SCENE and write out/<scene name>/.")
+    run.add_argument("scene", nargs="?", metavar="SCENE",
+                     help=f"scene YAML file (default: the shipped {default_scene().name})")
+    run.add_argument("--frames", type=_frames, metavar="N",
+                     help="number of output frames (default: from the scene's time section)")
+    run.add_argument("--out", metavar="DIR", help="parent folder of the run folder "
+                     "(default: the scene's output.dir)")
+    run.add_argument("--export", type=_export, metavar="FMT[,FMT]",
+                     help="particle files per frame: npz, ply or npz,ply "
+                          "(default: the scene's output.export)")
+    run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=cmd_run)
+
+    check = sub.add_parser("check", parents=[common],
+                           help="validate a scene and print its size and time step",
+                           description="Load and voxelize SCENE without simulating it.")
+    check.add_argument("scene", metavar="SCENE", help="scene YAML file")
+    check.set_defaults(func=cmd_check)
+    return parser
+
+
+# ---------------------------------------------------------------------- helpers
+
+
+def _start_taichi(arch: str) -> runtime.RuntimeInfo:
+    """Reuse a running Taichi if it is already on ``arch``; otherwise (re)start it."""
+    cur = runtime.current()
+    if cur is not None and (cur.arch == arch or (arch == "cpu" and cur.arch in _CPU_ARCHES)
+                            or (arch == "gpu" and cur.arch in _GPU_ARCHES)):
+        return cur
+    return runtime.init(arch)
+
+
+def _with_overrides(loaded, frames: Optional[int], out: Optional[str],
+                    export: Optional[List[str]]):
+    """``loaded`` with the command line's --frames/--out/--export written into the scene,
+    so scene.yaml records what was run."""
+    scene = loaded.scene
+    time_cfg = scene.time if frames is None else scene.time.model_copy(update={"frames": frames})
+    upd = {}
+    if out is not None:
+        upd["dir"] = str(out)
+    if export is not None:
+        upd["export"] = list(export)
+    output = scene.output.model_copy(update=upd) if upd else scene.output
+    scene = scene.model_copy(update={"time": time_cfg, "output": output})
+    return dataclasses.replace(loaded, scene=scene)
+
+
+def _load(scene_arg: Optional[str]):
+    if scene_arg is not None:
+        return load_scene(scene_arg)
+    path = default_scene()
+    if not path.is_file():
+        raise UsageError(f"no SCENE given and the default scene {str(path)!r} does not exist")
+    return load_scene(path)
+
+
+def _written(run_dir: RunDir, logged: int, last: Optional[int]) -> str:
+    parts = f"particles up to frame {last}" if last is not None else "no particle files"
+    return f"{run_dir.root} holds the log up to frame {logged} and {parts}"
+
+
+# ---------------------------------------------------------------------- commands
+
+
+def cmd_check(args) -> int:
+    from icemelt.solver import plan
+    from icemelt.state import KIND_NAMES
+
+    loaded = load_scene(args.scene)
+    _start_taichi(args.arch)
+    p = plan(loaded)
+    tcfg = loaded.scene.time
+    n_frames = tcfg.n_frames
+    duration = n_frames / tcfg.fps
+    steps = max(n_frames, math.ceil(duration / p.dt0 - 1e-9))
+    counts = p.built.counts
+    out = [f"scene: {loaded.name} ({loaded.path})", "particles:"]
+    for kind in list(KIND_NAMES) + ["wall"]:
+        out.append(f"  {kind:<6} {counts.get(kind, 0):>10d}")
+    out.append(f"  {'total':<6} {p.built.n:>10d}")
+    out += [
+        f"spacing: {p.params.spacing:.6g} m",
+        f"h: {p.params.h:.6g} m (kernel support)",
+        f"sound speed: {p.params.sound_speed:.6g} m/s",
+        f"first dt: {p.dt0:.4g} s",
+        f"frames: {n_frames} at {tcfg.fps:g} fps ({duration:.6g} s simulated)",
+        f"steps: about {steps} (duration / first dt)",
+        f"memory: {p.memory_bytes / 1e6:.1f} MB estimated ({p.grid_cells} grid cells)",
+    ]
+    print("\n".join(out))
+    return EXIT_OK
+
+
+def cmd_run(args) -> int:
+    from tqdm import tqdm
+
+    from icemelt.solver import Simulation, SimulationBlowUp, plan
+
+    loaded = _load(args.scene)
+    loaded = _with_overrides(loaded, args.frames, args.out, args.export)
+    scene = loaded.scene
+    run_dir = RunDir.for_scene(scene.output.dir, loaded.name)
+    info = _start_taichi(args.arch)
+    sim = Simulation(loaded, plan(loaded))
+    run_dir.create()
+    run_dir.write_scene(resolved_yaml(loaded))
+    n_frames, every, formats = scene.time.n_frames, scene.output.every, scene.output.export
+    log.info("running %s on %s: %d frames, %d particles -> %s", loaded.name, info.arch,
+             n_frames, sim.n, run_dir.root)
+
+    last = 0 if run_dir.write_particles(0, sim.particles.to_numpy(), sim.time, formats) else None
+    logged = 0
+    sim.timers.reset()
+    bar = tqdm(total=n_frames, desc=loaded.name, unit="frame", file=sys.stderr,
+               disable=True if args.quiet else None, dynamic_ncols=True)
+    t_start = time.perf_counter()
+    steps0 = sim.steps
+    try:
+        with run_dir.open_log() as frame_log:
+            for _ in range(n_frames):
+                t0 = time.perf_counter()
+                steps = sim.advance_frame()
+                diag = sim.diagnostics()
+                stages = sim.timers.reset()
+                t_out = time.perf_counter()
+                if formats and sim.frame % every == 0:
+                    run_dir.write_particles(sim.frame, sim.particles.to_numpy(), sim.time, formats)
+                    last = sim.frame
+                now = time.perf_counter()
+                stages["output"] = now - t_out
+                frame_log.write(frame_record(
+                    frame=sim.frame, time=sim.time, dt=sim.dt, steps=steps,
+                    total_steps=sim.steps, diagnostics=diag, stages=stages, wall_time=now - t0))
+                logged = sim.frame
+                rate = (sim.steps - steps0) / max(now - t_start, 1e-9)
+                bar.set_postfix_str(f"t={sim.time:.3f} s, {sim.n} particles, {rate:.0f} steps/s",
+                                    refresh=False)
+                bar.update(1)
+    except SimulationBlowUp as e:
+        bar.close()
+        print(f"icemelt: error: {' '.join(str(e).split())}; {_written(run_dir, logged, last)}",
+              file=sys.stderr)
+        return EXIT_BLOWUP
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"icemelt: interrupted at frame {sim.frame}; {_written(run_dir, logged, last)}",
+              file=sys.stderr)
+        return EXIT_INTERRUPT
+    bar.close()
+    wall = time.perf_counter() - t_start
+    steps = sim.steps - steps0
+    print(f"icemelt: {n_frames} frame{'s' if n_frames != 1 else ''} ({sim.time:.4g} s simulated), "
+          f"{steps} steps, "
+          f"{wall:.2f} s wall, {sim.n * steps / max(wall, 1e-9):.3g} particle-steps/s")
+    print(f"output: {run_dir.root}")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------- entry point
+
+
+@contextlib.contextmanager
+def _logging(verbose: bool):
+    """INFO (verbose) or WARNING logs of the ``icemelt`` logger to stderr, for one call."""
+    logger = logging.getLogger("icemelt")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("icemelt: %(levelname)s: %(message)s"))
+    old_level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO if verbose else logging.WARNING)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(old_level)
+
+
+def _user_errors() -> tuple:
+    """Exceptions that mean bad input: one line on stderr, exit 2, no traceback."""
+    from icemelt.geometry.meshio import MeshError
+
+    return (UsageError, SceneError, MeshError, runtime.BackendUnavailable, RunDirError)
+
+
+def _fail(err, code: int = EXIT_USAGE) -> int:
+    print(f"icemelt: error: {' '.join(str(err).split())}", file=sys.stderr)
+    return code
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the command line on ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(None if argv is None else list(argv))
+    except UsageError as e:
+        return _fail(e)
+    except SystemExit as e:  # --help, --version
+        return int(e.code or 0)
+    user_errors = _user_errors()
+    with _logging(args.verbose):
+        try:
+            return args.func(args)
+        except user_errors as e:
+            return _fail(e)
+        except OSError as e:
+            where = f" {e.filename}" if getattr(e, "filename", None) else ""
+            return _fail(f"I/O error{where}: {e.strerror or e}", EXIT_IO)
+        except KeyboardInterrupt:
+            print("icemelt: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPT

@@ -1,0 +1,177 @@
+"""The folder of one run, ``<out>/<scene name>/`` (DESIGN.md section 1).
+
+Layout::
+
+    <out>/<scene>/
+      scene.yaml              the fully-resolved scene the run used
+      log.jsonl               one JSON object per simulated frame (see frame_record)
+      particles/00000.npz     frame 0 is the initial state, then every output.every frames
+      particles/00000.ply     when ply export is on
+
+A new run into an existing run folder overwrites ``scene.yaml`` and ``log.jsonl`` and
+removes the previous run's frame files (``particles/NNNNN.npz|ply``), so the folder
+never mixes two runs. Other files in it are left alone.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import math
+import re
+from pathlib import Path
+from typing import Dict, Iterable, List, Mapping
+
+import numpy as np
+
+from icemelt.io.particles import without_walls, write_npz, write_ply
+
+log = logging.getLogger(__name__)
+
+SCENE_FILE = "scene.yaml"
+LOG_FILE = "log.jsonl"
+PARTICLES_DIR = "particles"
+#: Particle export formats and their writers.
+WRITERS = {"npz": write_npz, "ply": write_ply}
+_FRAME_FILE = re.compile(r"^\d{5,}\.(npz|ply)$")
+
+
+class RunDirError(ValueError):
+    """The run folder cannot be used (message is one line)."""
+
+
+class RunDir:
+    """Paths of one run folder; :meth:`create` makes it on disk."""
+
+    def __init__(self, root: Path):
+        self.root = Path(root)
+
+    @classmethod
+    def for_scene(cls, out, name: str) -> "RunDir":
+        """The run folder ``out/name``; raises RunDirError if a file blocks it (creates nothing)."""
+        out_p = Path(out).expanduser()
+        if out_p.exists() and not out_p.is_dir():
+            raise RunDirError(f"output folder {str(out)!r} is an existing file, not a folder")
+        root = out_p / name
+        if root.exists() and not root.is_dir():
+            raise RunDirError(f"run folder {str(root)!r} is an existing file, not a folder")
+        particles = root / PARTICLES_DIR
+        if particles.exists() and not particles.is_dir():
+            raise RunDirError(f"{str(particles)!r} is an existing file, not a folder")
+        return cls(root)
+
+    @property
+    def scene_yaml(self) -> Path:
+        return self.root / SCENE_FILE
+
+    @property
+    def log_jsonl(self) -> Path:
+        return self.root / LOG_FILE
+
+    @property
+    def particles(self) -> Path:
+        return self.root / PARTICLES_DIR
+
+    def particle_file(self, frame: int, fmt: str) -> Path:
+        return self.particles / f"{int(frame):05d}.{fmt}"
+
+    def create(self) -> "RunDir":
+        """Make the folders and remove frame files of an earlier run; raises RunDirError."""
+        try:
+            self.particles.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise RunDirError(f"cannot create run folder {str(self.root)!r}: "
+                              f"{e.strerror or e}") from None
+        stale = [p for p in self.particles.iterdir() if _FRAME_FILE.match(p.name) and p.is_file()]
+        for p in stale:
+            p.unlink()
+        if stale:
+            log.info("removed %d frame files of an earlier run in %s", len(stale), self.particles)
+        return self
+
+    def write_scene(self, text: str) -> Path:
+        self.scene_yaml.write_text(text, encoding="utf-8")
+        return self.scene_yaml
+
+    def open_log(self) -> "FrameLog":
+        return FrameLog(self.log_jsonl)
+
+    def write_particles(self, frame: int, arrays: Mapping[str, np.ndarray], time: float,
+                        formats: Iterable[str]) -> List[Path]:
+        """Write frame ``frame`` in each format; ``arrays`` as from ``Particles.to_numpy()``."""
+        formats = list(formats)
+        if not formats:
+            return []
+        kept = without_walls(arrays)
+        return [WRITERS[fmt](self.particle_file(frame, fmt), kept, time, frame) for fmt in formats]
+
+
+def _jsonable(value):
+    """Plain JSON values; NaN and infinities become null (strict JSON has none)."""
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        f = float(value)
+        return f if math.isfinite(f) else None
+    return value
+
+
+def frame_record(*, frame: int, time: float, dt: float, steps: int, total_steps: int,
+                 diagnostics: Mapping, stages: Mapping[str, float], wall_time: float) -> Dict:
+    """One ``log.jsonl`` line.
+
+    Keys: frame (-), time (s, simulated), dt (s, the adaptive step at frame end),
+    steps (this frame), total_steps, counts {kind: n}, mass {kind: kg}, total_mass (kg,
+    all moving kinds), kinetic_energy (J), stages {stage: s wall time this frame},
+    wall_time (s, the whole frame including output).
+    """
+    return _jsonable({
+        "frame": frame, "time": time, "dt": dt, "steps": steps, "total_steps": total_steps,
+        "counts": diagnostics["counts"], "mass": diagnostics.get("mass", {}),
+        "total_mass": diagnostics["total_mass"], "kinetic_energy": diagnostics["kinetic_energy"],
+        "stages": dict(stages), "wall_time": wall_time,
+    })
+
+
+class FrameLog:
+    """Append-only ``log.jsonl``; every line is flushed, so a killed run keeps its log."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self._f = open(self.path, "w", encoding="utf-8")
+
+    def write(self, record: Mapping) -> None:
+        self._f.write(json.dumps(_jsonable(record), allow_nan=False) + "\n")
+        self._f.flush()
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._f.close()
+
+    def __enter__(self) -> "FrameLog":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def read_log(path) -> List[Dict]:
+    """All records of a ``log.jsonl`` (skips a last line cut off mid-write)."""
+    out: List[Dict] = []
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            if i == len(lines) - 1:
+                break
+            raise
+    return out
+
