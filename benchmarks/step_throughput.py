@@ -5,7 +5,7 @@
 Each case is a dam break: a water column filling the left 40% of a closed tank, at
 spacing 0.01 m (h = 2 spacing, about 33 neighbours per particle). The first steps
 (JIT compilation, first sort) are excluded; the timed steps are steps of the real
-adaptive-dt loop. Throughput counts moving (water) particles; wall particles are
+adaptive-dt loop, in `--repeat` windows of `--steps` steps of which the fastest is shown. Throughput counts moving (water) particles; wall particles are
 reported separately because they are sorted and searched as well.
 """
 import argparse
@@ -33,7 +33,7 @@ def dam_break(n_water: int, spacing: float = 0.01) -> dict:
     }
 
 
-def run_case(n_water: int, steps: int, warmup: int) -> dict:
+def run_case(n_water: int, steps: int, warmup: int, repeat: int = 3) -> dict:
     from icemelt.solver import Simulation
 
     loaded = scene_from_dict(dam_break(n_water), source=f"<bench {n_water}>")
@@ -42,12 +42,18 @@ def run_case(n_water: int, steps: int, warmup: int) -> dict:
     t_build = time.perf_counter() - t0
     for _ in range(warmup):
         sim.step()
-    sim.timers.reset()
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        sim.step()
-    wall = time.perf_counter() - t0
-    stages = sim.timers.reset()
+    # best of `repeat` windows: this machine's other load only ever slows a window down
+    best = None
+    for _ in range(repeat):
+        sim.timers.reset()
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim.step()
+        wall = time.perf_counter() - t0
+        stages = sim.timers.reset()
+        if best is None or wall < best[0]:
+            best = (wall, stages)
+    wall, stages = best
     counts = sim.built.counts
     n_moving = counts["water"] + counts["air"]
     return {
@@ -56,7 +62,7 @@ def run_case(n_water: int, steps: int, warmup: int) -> dict:
         "particle_steps_per_s": n_moving * steps / wall,
         "ms_per_step": 1e3 * wall / steps,
         "stage_ms": {k: 1e3 * v / steps for k, v in stages.items()},
-        "neighbours": None,
+        "neighbours_per_particle": sim.mean_neighbors(),
     }
 
 
@@ -65,6 +71,7 @@ def main(argv=None) -> int:
     ap.add_argument("--particles", type=int, nargs="+", default=[50_000, 100_000, 250_000])
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--warmup", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=3, help="timed windows per case; the best is shown")
     ap.add_argument("--arch", default="cpu")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--json", action="store_true", help="print one JSON object per case")
@@ -72,14 +79,15 @@ def main(argv=None) -> int:
     info = runtime.init(args.arch, threads=args.threads)
     print(f"backend {info.arch}, {info.threads or 'n/a'} CPU threads, cpu_count {os.cpu_count()}")
     for n in args.particles:
-        r = run_case(n, args.steps, args.warmup)
+        r = run_case(n, args.steps, args.warmup, args.repeat)
         if args.json:
             print(json.dumps(r))
             continue
         stages = "  ".join(f"{k} {v:.2f}" for k, v in r["stage_ms"].items())
         print(f"{r['water']:>8d} water + {r['wall']:>7d} wall: "
               f"{r['particle_steps_per_s'] / 1e6:6.2f} M particle-steps/s, "
-              f"{r['ms_per_step']:7.2f} ms/step  [{stages}] ms")
+              f"{r['ms_per_step']:7.2f} ms/step, {r['neighbours_per_particle']:.1f} neighbours  "
+              f"[{stages}] ms")
         sys.stdout.flush()
     return 0
 

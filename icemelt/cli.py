@@ -68,8 +68,8 @@ def _export(text: str) -> List[str]:
 
 def build_parser() -> argparse.ArgumentParser:
     common = _Parser(add_help=False)
-    common.add_argument("--arch", choices=runtime.ARCHES, default="cpu",
-                        help="Taichi backend (default: cpu)")
+    common.add_argument("--arch", choices=(runtime.AUTO,) + runtime.ARCHES, default=runtime.AUTO,
+                        help="Taichi backend (default: auto = CUDA or Metal when found, else cpu)")
     common.add_argument("-v", "--verbose", action="store_true",
                         help="log progress of the library (INFO) to stderr")
     parser = _Parser(prog="icemelt", description="Particle simulation of ice melting in "
@@ -104,11 +104,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _start_taichi(arch: str) -> runtime.RuntimeInfo:
     """Reuse a running Taichi if it is already on ``arch``; otherwise (re)start it."""
+    want = runtime.default_arch() if arch == runtime.AUTO else arch
     cur = runtime.current()
-    if cur is not None and (cur.arch == arch or (arch == "cpu" and cur.arch in _CPU_ARCHES)
-                            or (arch == "gpu" and cur.arch in _GPU_ARCHES)):
+    if cur is not None and (cur.arch == want or (want == "cpu" and cur.arch in _CPU_ARCHES)
+                            or (want == "gpu" and cur.arch in _GPU_ARCHES)):
         return cur
-    return runtime.init(arch)
+    return runtime.init(arch)  # "auto" falls back to the CPU with a warning
 
 
 def _with_overrides(loaded, frames: Optional[int], out: Optional[str],
@@ -230,10 +231,12 @@ def cmd_run(args) -> int:
         return EXIT_INTERRUPT
     bar.close()
     wall = time.perf_counter() - t_start
+    n_moving = sim.built.counts["water"] + sim.built.counts["air"]
     steps = sim.steps - steps0
     print(f"icemelt: {n_frames} frame{'s' if n_frames != 1 else ''} ({sim.time:.4g} s simulated), "
           f"{steps} steps, "
-          f"{wall:.2f} s wall, {sim.n * steps / max(wall, 1e-9):.3g} particle-steps/s")
+          f"{wall:.2f} s wall, {n_moving * steps / max(wall, 1e-9):.3g} particle-steps/s "
+          f"({n_moving} moving particles)")
     print(f"output: {run_dir.root}")
     return EXIT_OK
 

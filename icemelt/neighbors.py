@@ -113,12 +113,15 @@ class NeighborGrid:
     @ti.kernel
     def _scatter(self, src: ti.template(), dst: ti.template(), n: ti.i32):
         for i in range(n):
-            dst[self.cell_start[self.key[i]] + self.slot[i]] = src[i]
+            k = self.cell_start[self.key[i]] + self.slot[i]
+            for f in ti.static(range(len(src))):
+                dst[f][k] = src[f][i]
 
     @ti.kernel
     def _copy(self, src: ti.template(), dst: ti.template(), n: ti.i32):
         for i in range(n):
-            dst[i] = src[i]
+            for f in ti.static(range(len(src))):
+                dst[f][i] = src[f][i]
 
     def build(self, x, n: int):
         """Bin ``n`` particles at positions ``x`` (vec3 field) without moving them."""
@@ -132,9 +135,9 @@ class NeighborGrid:
         Call after :meth:`build` with the same ``n``; afterwards cell c holds
         particles cell_start[c] .. cell_start[c+1]-1.
         """
-        for f, s in zip(fields, scratch):
-            self._scatter(f, s, n)
-            self._copy(s, f, n)
+        fields, scratch = tuple(fields), tuple(scratch)
+        self._scatter(fields, scratch, n)
+        self._copy(scratch, fields, n)
 
     # -- neighbour loops ---------------------------------------------------------------
     @ti.func
@@ -146,9 +149,9 @@ class NeighborGrid:
         x0 = ti.max(c[0] - m, 0)
         x1 = ti.min(c[0] + m, ti.static(self.dims[0] - 1))
         count = 0
-        for row in range(ti.static((2 * m + 1) ** 2)):
-            cy = c[1] + row % (2 * m + 1) - m
-            cz = c[2] + row // (2 * m + 1) - m
+        for row in ti.static(range((2 * m + 1) ** 2)):
+            cy = c[1] + (row % (2 * m + 1) - m)
+            cz = c[2] + (row // (2 * m + 1) - m)
             if 0 <= cy < ti.static(self.dims[1]) and 0 <= cz < ti.static(self.dims[2]):
                 base = (cz * ti.static(self.dims[1]) + cy) * ti.static(self.dims[0])
                 for j in range(self.cell_start[base + x0], self.cell_start[base + x1 + 1]):

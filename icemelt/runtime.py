@@ -14,6 +14,25 @@ from dataclasses import dataclass
 log = logging.getLogger(__name__)
 
 ARCHES = ("cpu", "gpu", "cuda", "vulkan", "metal")
+#: What ``--arch auto`` may choose: a real GPU when one is found, else the CPU.
+AUTO = "auto"
+
+
+def default_arch() -> str:
+    """``cuda`` when a CUDA driver is installed, ``metal`` on macOS, else ``cpu``.
+
+    Vulkan is never chosen automatically: on a machine without a GPU the Vulkan
+    device may be Mesa's software rasteriser (lavapipe), much slower than the CPU
+    backend.
+    """
+    import ctypes.util
+    import platform
+
+    if platform.system() == "Darwin" and platform.machine() == "arm64":
+        return "metal"
+    if ctypes.util.find_library("cuda") is not None:
+        return "cuda"
+    return "cpu"
 
 
 @dataclass(frozen=True)
@@ -36,8 +55,15 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False,
     Calling it again with other settings restarts Taichi: all fields are lost.
     ``threads`` caps CPU threads (default: all cores).
     """
+    if arch == AUTO:
+        arch = default_arch()
+        try:
+            return init(arch, threads=threads, debug=debug, device_memory_GB=device_memory_GB)
+        except BackendUnavailable:
+            log.warning("%s backend unavailable, using the CPU", arch)
+            return init("cpu", threads=threads, debug=debug)
     if arch not in ARCHES:
-        raise ValueError(f"unknown arch {arch!r}; choose one of {', '.join(ARCHES)}")
+        raise ValueError(f"unknown arch {arch!r}; choose one of {AUTO}, {', '.join(ARCHES)}")
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
     import taichi as ti
 

@@ -33,7 +33,7 @@ log = logging.getLogger(__name__)
 #: sites), 1 walks 9 rows of 3 cells (216 sites).
 CELLS_PER_H = 2
 #: Length of a particle's neighbour list; about 33 at rest with h = 2 spacings.
-MAX_NEIGHBORS = 96
+MAX_NEIGHBORS = 64
 
 
 class SimulationBlowUp(RuntimeError):
@@ -169,19 +169,18 @@ class Simulation:
         T.run("boundary", self.sph.boundary_pressure, self.n)
         T.run("forces", self.sph.forces, self.n)
         T.run("integrate", self.sph.integrate, self.n, dt)
-        stats = self.sph.stats.to_numpy()
+        a_max, v_max, n_bad = self.sph.read_stats()
         self.time += dt
         self.steps += 1
-        n_bad = int(stats[2])
         if n_bad:
             raise SimulationBlowUp(
                 f"blow-up in stage 'integrate' at frame {self.frame}, step {self.steps}: "
                 f"{n_bad} particles with NaN/inf position or velocity", "integrate", self.frame, n_bad)
-        self.dt = self._next_dt(a_max=float(stats[0]), v_max=float(stats[1]))
+        self.dt = self._next_dt(a_max=a_max, v_max=v_max)
         if self.dt < self.scene.time.min_dt:
             raise SimulationBlowUp(
                 f"blow-up at frame {self.frame}, step {self.steps}: time step {self.dt:.3g} s fell "
-                f"below time.min_dt = {self.scene.time.min_dt:.3g} s (max |a| = {stats[0]:.3g} m/s^2)",
+                f"below time.min_dt = {self.scene.time.min_dt:.3g} s (max |a| = {a_max:.3g} m/s^2)",
                 "dt", self.frame, 0)
         return dt
 
@@ -200,9 +199,22 @@ class Simulation:
             n += 1
         self.time = t_end
         self.frame += 1
+        overflow = int(self.grid.overflow[None])
+        if overflow:
+            raise SimulationBlowUp(
+                f"blow-up at frame {self.frame}: {overflow} particle-steps had more than "
+                f"{MAX_NEIGHBORS} neighbours (particles crushed together)", "neighbors",
+                self.frame, overflow)
         return n
 
     # -- diagnostics -------------------------------------------------------------------
+    def mean_neighbors(self) -> float:
+        """Mean neighbour-list length of moving particles at the last step (j = i included)."""
+        counts = self.grid.nbr_count.to_numpy()
+        kind = self.particles.model.kind.to_numpy()
+        moving = (kind == KIND_WATER) | (kind == KIND_AIR)
+        return float(counts[moving].mean()) if moving.any() else 0.0
+
     @ti.kernel
     def _reduce(self):
         for k, c in self._reduce_out:

@@ -25,6 +25,7 @@ the consistent estimate and stays antisymmetric in i, j (momentum conserving).
 from dataclasses import dataclass
 from typing import Tuple
 
+import numpy as np
 import taichi as ti
 
 from icemelt.sph.kernels import cubic, cubic_grad
@@ -66,8 +67,10 @@ class SPHParams:
 class WCSPH:
     """Weakly compressible SPH over a :class:`~icemelt.state.Particles` set.
 
-    ``stats`` (f32, 4): [max |a| (m/s^2), max |v| (m/s), bad particles, -], written by
-    the force and integration passes, read by the solver for dt and the blow-up guard.
+    ``stats`` (i32, 3): [max |a|^2, max |v|^2, bad particles], written by the force and
+    integration passes, read by the solver (:meth:`read_stats`) for dt and the blow-up
+    guard. The two maxima are float bits: for non-negative floats the integer order is
+    the float order, and an integer atomic max is far cheaper than a float one.
     """
 
     def __init__(self, particles, grid, params: SPHParams):
@@ -76,7 +79,7 @@ class WCSPH:
         self.prm = params
         self.rest_density = ti.field(ti.f32, 4)
         self.mu = ti.field(ti.f32, 4)
-        self.stats = ti.field(ti.f32, 4)
+        self.stats = ti.field(ti.i32, 3)
         self.active = ti.field(ti.i32, particles.n)
         for k in range(4):
             self.rest_density[k] = params.rest_density[k]
@@ -123,6 +126,12 @@ class WCSPH:
         self._density_task = density_task
         self._wall_pressure_task = wall_pressure_task
         self._force_task = force_task
+
+    def read_stats(self):
+        """(max |a| in m/s^2, max |v| in m/s, number of NaN/inf particles) of the last step."""
+        raw = self.stats.to_numpy().astype(np.int32)
+        a2, v2 = raw[:2].view(np.float32)
+        return float(np.sqrt(a2)), float(np.sqrt(v2)), int(raw[2])
 
     @ti.func
     def _moves(self, kind):
@@ -172,7 +181,7 @@ class WCSPH:
     @ti.kernel
     def forces(self, n: ti.i32):
         """Acceleration of every fluid particle: pressure, viscosity, gravity."""
-        self.stats[0] = 0.0
+        self.stats[0] = 0
         g = ti.Vector(ti.static(self.prm.gravity))
         for i in range(n):
             kind = self.P.model.kind[i]
@@ -182,14 +191,14 @@ class WCSPH:
                                p=self.P.p[i], vol=self.P.vol[i], mu=self.mu[kind])
                 self.grid.for_each_neighbor(i, self.P.state.x, self._force_task, acc)
                 a = acc.f / self.P.model.m[i] + g
-                ti.atomic_max(self.stats[0], a.norm())
+                ti.atomic_max(self.stats[0], ti.bit_cast(a.dot(a), ti.i32))
             self.P.a[i] = a
 
     @ti.kernel
     def integrate(self, n: ti.i32, dt: ti.f32):
         """Symplectic Euler for fluid particles; walls are a backstop, not the boundary."""
-        self.stats[1] = 0.0
-        self.stats[2] = 0.0
+        self.stats[1] = 0
+        self.stats[2] = 0
         lo = ti.Vector(ti.static(self.prm.box_lo))
         hi = ti.Vector(ti.static(self.prm.box_hi))
         for i in range(n):
@@ -210,7 +219,7 @@ class WCSPH:
                         x[d] = hi[d]
                         v[d] = ti.min(v[d], 0.0)
                 if bad:
-                    ti.atomic_add(self.stats[2], 1.0)
+                    ti.atomic_add(self.stats[2], 1)
                 self.P.state.v[i] = v
                 self.P.state.x[i] = x
-                ti.atomic_max(self.stats[1], v.norm())
+                ti.atomic_max(self.stats[1], ti.bit_cast(v.dot(v), ti.i32))
