@@ -96,6 +96,17 @@ def build_parser() -> argparse.ArgumentParser:
                            description="Load and voxelize SCENE without simulating it.")
     check.add_argument("scene", metavar="SCENE", help="scene YAML file")
     check.set_defaults(func=cmd_check)
+
+    bench = sub.add_parser("bench", parents=[common], help="print throughput figures",
+                           description="Time the full solver step on dam-break tanks of "
+                           "N water particles (see docs/performance.md).")
+    bench.add_argument("--particles", type=_frames, nargs="+", metavar="N",
+                       default=[100_000], help="water particles per case (default: 100000)")
+    bench.add_argument("--steps", type=_frames, default=30, metavar="S",
+                       help="steps per timed window (default: 30)")
+    bench.add_argument("--repeat", type=_frames, default=3, metavar="R",
+                       help="timed windows per case, the fastest is shown (default: 3)")
+    bench.set_defaults(func=cmd_bench)
     return parser
 
 
@@ -171,6 +182,16 @@ def cmd_check(args) -> int:
         f"memory: {p.memory_bytes / 1e6:.1f} MB estimated ({p.grid_cells} grid cells)",
     ]
     print("\n".join(out))
+    return EXIT_OK
+
+
+def cmd_bench(args) -> int:
+    from icemelt.bench import format_case, run_case
+
+    info = _start_taichi(args.arch)
+    print(f"backend {info.arch}, {info.threads or 'n/a'} CPU threads")
+    for n in args.particles:
+        print(format_case(run_case(n, args.steps, warmup=5, repeat=args.repeat)), flush=True)
     return EXIT_OK
 
 

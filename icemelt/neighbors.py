@@ -1,13 +1,20 @@
 """Uniform-grid neighbour search by counting sort (Green 2010, "Particle simulation using CUDA").
 
-Every step: each particle gets the key of its grid cell (cell edge = support radius h,
-x fastest), a counting sort with a blocked prefix sum gives each cell a contiguous
-range, and all particle arrays are reordered by cell so neighbours sit close in
-memory. Because x is the fastest axis, the three cells (cx-1..cx+1, cy, cz) are one
-contiguous range: a neighbour query walks 9 ranges instead of 27 cells.
+Every step: each particle gets the key of its grid cell (cell edge h / m, m =
+``cells_per_h``, x the fastest axis), a counting sort with a blocked prefix sum gives
+each cell a contiguous range, and all particle arrays are reordered by cell so
+neighbours sit close in memory. Because x is the fastest axis, the 2m + 1 cells
+(cx-m .. cx+m, cy, cz) are one contiguous range: a query walks (2m+1)^2 rows instead
+of (2m+1)^3 cells. (The row loop is deliberately not unrolled: ``ti.static`` rows
+inlined every pass 25 times and took compile time from 0.5 s to 7.5 s per simulation
+for no speed-up we could measure.)
 
-:meth:`NeighborGrid.for_each_neighbor` is the one neighbour loop of the code base;
-density, forces and heat pass it a small ``@ti.func`` task.
+Two loops, one layered on the other:
+  * :meth:`NeighborGrid.gather` walks the cells and stores each particle's neighbour
+    list (the density pass calls it, computing density on the way);
+  * :meth:`NeighborGrid.for_each_neighbor` iterates the stored list: every later pass
+    (boundary pressure aside, which :meth:`scan` serves) passes it a small
+    ``@ti.func`` task.
 """
 
 import math
@@ -149,7 +156,7 @@ class NeighborGrid:
         x0 = ti.max(c[0] - m, 0)
         x1 = ti.min(c[0] + m, ti.static(self.dims[0] - 1))
         count = 0
-        for row in ti.static(range((2 * m + 1) ** 2)):
+        for row in range((2 * m + 1) ** 2):
             cy = c[1] + (row % (2 * m + 1) - m)
             cz = c[2] + (row // (2 * m + 1) - m)
             if 0 <= cy < ti.static(self.dims[1]) and 0 <= cz < ti.static(self.dims[2]):

@@ -234,3 +234,15 @@ def test_python_m_icemelt_subprocess(tmp_path):
                        capture_output=True, text=True, env=env, timeout=60)
     assert r.returncode == 2 and r.stderr.startswith("icemelt: error:")
     assert len(r.stderr.splitlines()) == 1
+
+
+def test_bench_prints_a_throughput_line(capsys):
+    from icemelt.cli import main
+
+    assert main(["bench", "--particles", "1000", "--steps", "2", "--repeat", "1", "--arch", "cpu"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert out[0].startswith("backend x64") or out[0].startswith("backend arm64")
+    line = out[1]
+    assert "water" in line and "M particle-steps/s" in line
+    rate = float(line.split("wall:")[1].split("M particle-steps/s")[0])
+    assert rate > 0

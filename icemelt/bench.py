@@ -1,0 +1,68 @@
+"""Throughput measurement shared by ``icemelt bench`` and ``benchmarks/step_throughput.py``.
+
+Each case is a dam break: a cube of water at one end of a closed tank, at spacing
+0.01 m (h = 2 spacings, about 33 neighbours per bulk particle). The first steps (JIT
+compilation, first sort) are excluded; timed steps are steps of the real adaptive-dt
+loop, in ``repeat`` windows of ``steps`` steps of which the fastest is kept (other
+load on the machine only ever slows a window down). Throughput counts moving
+(water and air) particles; wall particles are sorted and searched too and are
+reported beside them.
+"""
+import time
+
+from icemelt.scene import scene_from_dict
+
+
+def dam_break(n_water: int, spacing: float = 0.01) -> dict:
+    """A cube of about ``n_water`` particles at one end of a tank 2.5 x 1 x 1.4 its size."""
+    side = max(4, round(n_water ** (1.0 / 3.0)))
+    a = side * spacing
+    return {
+        "name": f"bench_{n_water}",
+        "domain": {"lo": [0, 0, 0], "hi": [2.5 * a, a, 1.4 * a]},
+        "spacing": spacing,
+        "water_blocks": [{"lo": [0, 0, 0], "hi": [a, a, a]}],
+        "time": {"fps": 1000},
+    }
+
+
+def run_case(n_water: int, steps: int, warmup: int, repeat: int = 3) -> dict:
+    from icemelt.solver import Simulation
+
+    loaded = scene_from_dict(dam_break(n_water), source=f"<bench {n_water}>")
+    t0 = time.perf_counter()
+    sim = Simulation(loaded)
+    t_build = time.perf_counter() - t0
+    for _ in range(warmup):
+        sim.step()
+    # best of `repeat` windows: this machine's other load only ever slows a window down
+    best = None
+    for _ in range(repeat):
+        sim.timers.reset()
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim.step()
+        wall = time.perf_counter() - t0
+        stages = sim.timers.reset()
+        if best is None or wall < best[0]:
+            best = (wall, stages)
+    wall, stages = best
+    counts = sim.built.counts
+    n_moving = counts["water"] + counts["air"]
+    return {
+        "water": counts["water"], "wall": counts["wall"], "total": sim.n,
+        "steps": steps, "seconds": wall, "build_s": t_build,
+        "particle_steps_per_s": n_moving * steps / wall,
+        "ms_per_step": 1e3 * wall / steps,
+        "stage_ms": {k: 1e3 * v / steps for k, v in stages.items()},
+        "neighbours_per_particle": sim.mean_neighbors(),
+    }
+
+
+def format_case(r: dict) -> str:
+    """One line: counts, particle-steps/s, ms/step, neighbours, stage milliseconds."""
+    stages = "  ".join(f"{k} {v:.2f}" for k, v in r["stage_ms"].items())
+    return (f"{r['water']:>8d} water + {r['wall']:>7d} wall: "
+            f"{r['particle_steps_per_s'] / 1e6:6.2f} M particle-steps/s, "
+            f"{r['ms_per_step']:7.2f} ms/step, {r['neighbours_per_particle']:.1f} neighbours  "
+            f"[{stages}] ms")

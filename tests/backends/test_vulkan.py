@@ -1,0 +1,63 @@
+"""The same kernels through SPIR-V: a small subset on Vulkan (Mesa lavapipe in CI).
+
+Runs in a subprocess because switching Taichi's backend discards every field of the
+test session. Skipped where no Vulkan device exists.
+"""
+import json
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+SCRIPT = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    from icemelt import runtime
+    from icemelt.scene import scene_from_dict
+    from icemelt.solver import Simulation
+    from icemelt.geometry.voxelize import voxelize
+    from icemelt.geometry.primitives import primitive_mesh
+    from icemelt.scene.schema import Sphere
+    arch = sys.argv[1]
+    try:
+        runtime.init(arch)
+    except Exception as e:
+        print(json.dumps({"unavailable": str(e)}))
+        raise SystemExit(0)
+    sphere = voxelize(primitive_mesh(Sphere(type="sphere", radius=0.1)), 0.01, (-0.2, -0.2, -0.2))
+    scene = {"domain": {"lo": [0, 0, 0], "hi": [0.16, 0.16, 0.3]}, "spacing": 0.02,
+             "water_blocks": [{"lo": [0, 0, 0], "hi": [0.16, 0.16, 0.2]}],
+             "sph": {"artificial_viscosity": 0.2}, "time": {"fps": 50}}
+    sim = Simulation(scene_from_dict(scene))
+    for _ in range(5):
+        sim.advance_frame()
+    p = sim.particles.to_numpy()
+    w = p["kind"] == 0
+    d = sim.diagnostics()
+    print(json.dumps({"arch": runtime.current().arch, "n_sphere": int(len(sphere)),
+                      "rho_mean": float(p["rho"][w].mean()), "z_mean": float(p["x"][w, 2].mean()),
+                      "mass": d["total_mass"], "ke": d["kinetic_energy"], "steps": sim.steps}))
+""")
+
+
+def _run(arch, tmp_path):
+    script = tmp_path / f"backend_{arch}.py"  # Taichi needs kernel source in a file
+    script.write_text(SCRIPT)
+    r = subprocess.run([sys.executable, str(script), arch], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_vulkan_matches_cpu(tmp_path):
+    vk = _run("vulkan", tmp_path)
+    if "unavailable" in vk:
+        pytest.skip(f"no Vulkan device: {vk['unavailable']}")
+    cpu = _run("cpu", tmp_path)
+    assert vk["arch"] == "vulkan"
+    assert vk["n_sphere"] == cpu["n_sphere"]          # voxelizer: the same lattice points
+    assert vk["mass"] == pytest.approx(cpu["mass"], rel=1e-6)
+    assert vk["rho_mean"] == pytest.approx(cpu["rho_mean"], rel=1e-3)
+    assert vk["z_mean"] == pytest.approx(cpu["z_mean"], abs=1e-3)   # metres
+    assert abs(vk["steps"] - cpu["steps"]) <= 2
