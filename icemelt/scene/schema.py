@@ -11,22 +11,9 @@ from typing import Annotated, List, Literal, Optional, Tuple, Union
 
 from pydantic import BaseModel, ConfigDict, Field, StrictFloat, field_validator, model_validator
 
-# StrictFloat: a number is a number; YAML `true` or a quoted "0.02" is rejected
-# instead of silently becoming 1.0 or 0.02 (integers are still accepted).
-Vec3 = Tuple[StrictFloat, StrictFloat, StrictFloat]
-PositiveFloat = Annotated[StrictFloat, Field(gt=0, allow_inf_nan=False)]
-
-
-class Strict(BaseModel):
-    """Base: unknown keys forbidden, no NaN/inf, values checked on assignment."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_assignment=True)
-
-
-def _finite3(v):
-    if any(not math.isfinite(c) for c in v):
-        raise ValueError("components must be finite")
-    return v
+from icemelt.scene.render_schema import Render
+from icemelt.scene.schema_base import PositiveFloat, Strict, Vec3, _finite3
+from icemelt.scene.surface_schema import Surface
 
 
 class Domain(Strict):
@@ -225,6 +212,8 @@ class Scene(Strict):
     objects: List[SceneObject] = Field(default_factory=list, description="meshes and primitives")
     water_blocks: List[WaterBlock] = Field(default_factory=list, description="boxes of water")
     output: Output = Field(default_factory=Output, description="output settings")
+    surface: Surface = Field(default_factory=Surface, description="marching-cubes surfaces")
+    render: Render = Field(default_factory=Render, description="pictures: camera, lights, samples")
 
     _g = field_validator("gravity")(_finite3)
 
