@@ -4,10 +4,13 @@ One step, always in this order:
   1. neighbours  grid keys, counting sort, reorder particle arrays by cell
   2. density     rho, V and p of every particle (eq. 2 / eq. 4 equations of state),
                  then the boundary particles' pressure from the fluid next to them
-  3. forces      pressure (eq. 2), pair-mean viscosity (eq. 3), gravity
-  4. integrate   symplectic Euler for fluid particles, domain backstop
-  5. dt          next step from the CFL, force and viscosity limits
-Heat, phase change and rigid bodies slot in between forces and integrate.
+  3. forces      pressure (eq. 2), pair-mean viscosity (eq. 3), gravity, air buoyancy (eq. 6)
+  4. heat        conduction between all kinds (eq. 1, Cleary & Monaghan 1999), emitters
+  5. phase       enthalpy -> temperature; ice that absorbed its latent heat becomes water
+  6. integrate   symplectic Euler for fluid particles, domain backstop
+  7. dt          next step from the CFL, force, viscosity and heat-diffusion limits
+Rigid bodies will slot in between phase and integrate. With sph.frozen only 1, 2
+(for the neighbour lists), 4, 5 and 7 run.
 """
 import logging
 import math
@@ -24,7 +27,9 @@ from icemelt.scene.build import (BuiltScene, build_particles, memory_estimate_by
 from icemelt.sph.kernels import lattice_kernel_sum
 from icemelt.sph.viscosity import effective_viscosity
 from icemelt.sph.wcsph import SPHParams, WCSPH
-from icemelt.state import KIND_AIR, KIND_NAMES, KIND_WATER, Particles
+from icemelt.emitters import Emitters
+from icemelt.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_SOLID, KIND_WATER, Particles
+from icemelt.thermal.heat import HeatSolver, ThermalParams
 from icemelt.timing import StageTimers
 
 log = logging.getLogger(__name__)
@@ -54,8 +59,10 @@ class Plan:
 
     built: BuiltScene
     params: SPHParams
+    thermal: ThermalParams
     wall_layers: int
     dt0: float
+    alpha_heat: float
     memory_bytes: int
     grid_cells: int
 
@@ -71,45 +78,67 @@ def plan(loaded) -> Plan:
     lat = built.lattice
     c0 = float(scene.sph.sound_speed or sound_speed_default(scene, built))
     mats = scene.materials
-    rest = tuple(float(getattr(mats, k).density) for k in KIND_NAMES)
+    scale = tuple(float(scene.air.mass_scale) if k == "air" else 1.0 for k in KIND_NAMES)
+    rest = tuple(float(getattr(mats, k).density) * f for k, f in zip(KIND_NAMES, scale))
     alpha = float(scene.sph.artificial_viscosity)
-    visc = tuple(effective_viscosity(getattr(mats, k).viscosity, getattr(mats, k).density,
-                                     alpha, c0, s) for k in KIND_NAMES)
+    visc = tuple(effective_viscosity(getattr(mats, k).viscosity, r, alpha, c0, s)
+                 for k, r in zip(KIND_NAMES, rest))
+    thermal = ThermalParams(
+        enabled=bool(scene.heat.enabled), latent_heat=float(scene.heat.latent_heat),
+        melting_point=float(scene.heat.melting_point), refreezing=bool(scene.heat.refreezing),
+        time_scale=float(scene.heat.time_scale),
+        conductivity=tuple(float(getattr(mats, k).conductivity) for k in KIND_NAMES),
+        heat_capacity=tuple(float(getattr(mats, k).heat_capacity) for k in KIND_NAMES),
+        thermal_mass_factor=tuple(1.0 / f for f in scale), air_theta=float(scene.air.theta))
     params = SPHParams(
         spacing=s, h=h, kappa=1.0 / (s ** 3 * lattice_kernel_sum(s, h)), sound_speed=c0,
         rest_density=rest, viscosity=visc, gravity=tuple(float(g) for g in scene.gravity),
         clamp_negative_pressure=bool(scene.sph.clamp_negative_pressure),
         box_lo=tuple(float(c) for c in lat.origin),
-        box_hi=tuple(float(c) for c in lat.inner_hi))
+        box_hi=tuple(float(c) for c in lat.inner_hi), air_theta=float(scene.air.theta),
+        buoyancy_sigma=float(scene.air.buoyancy_sigma),
+        buoyancy_t_max=float(scene.air.buoyancy_t_max), gather_static=thermal.enabled)
     pad = wall_layers * s
     dims = np.ceil((lat.inner_hi - lat.origin + 2 * pad) / h) + 2
     cells = int(np.prod(dims))
-    limits = step_limits(params, scene.time, a_max=float(np.linalg.norm(scene.gravity)),
+    kinds = [k for k, name in enumerate(KIND_NAMES) if built.counts[name] > 0]
+    if scene.domain.wall_temperature is not None and KIND_SOLID not in kinds:
+        kinds.append(KIND_SOLID)
+    alpha_heat = thermal.diffusivity_limit(rest, kinds) * thermal.time_scale if thermal.enabled else 0.0
+    limits = step_limits(params, scene, alpha_heat, a_max=float(np.linalg.norm(scene.gravity)),
                          v_max=float(np.max(np.linalg.norm(built.particles.v, axis=1))))
-    return Plan(built=built, params=params, wall_layers=wall_layers, dt0=limits.dt,
+    return Plan(built=built, params=params, thermal=thermal, wall_layers=wall_layers,
+                dt0=limits.dt, alpha_heat=alpha_heat,
                 memory_bytes=memory_estimate_bytes(built.n, cells), grid_cells=cells)
 
 
 @dataclass
 class StepLimits:
-    """Time-step limits (s): CFL (sound + flow), force, viscous; ``dt`` the smallest."""
+    """Time-step limits (s): CFL (sound + flow), force, viscous, heat; ``dt`` the smallest."""
 
     cfl: float
     force: float
     viscous: float
+    heat: float
     dt: float
 
 
-def step_limits(params: SPHParams, time_cfg, a_max: float, v_max: float) -> StepLimits:
-    """dt <= cfl s / (c0 + v_max), 0.25 sqrt(s / a_max), 0.125 s^2 / nu_max, time.max_dt
-    (Monaghan 1992; Morris et al. 1997), s the spacing (= smoothing length)."""
+def step_limits(params: SPHParams, scene, alpha_heat: float, a_max: float, v_max: float) -> StepLimits:
+    """dt <= cfl s / (c0 + v_max), 0.25 sqrt(s / a_max), 0.125 s^2 / nu_max (Monaghan 1992;
+    Morris et al. 1997), 0.1 s^2 / alpha (Cleary & Monaghan 1999) and time.max_dt, with s
+    the spacing (= smoothing length) and alpha the largest pair diffusivity times
+    heat.time_scale. With sph.frozen only the heat limit and heat.max_dt apply."""
     s = params.spacing
+    heat = 0.1 * s * s / alpha_heat if alpha_heat > 0 else math.inf
+    if scene.sph.frozen:
+        return StepLimits(cfl=math.inf, force=math.inf, viscous=math.inf, heat=heat,
+                          dt=min(scene.heat.max_dt, heat))
     nu = max(params.viscosity[k] / params.rest_density[k] for k in (KIND_WATER, KIND_AIR))
-    cfl = time_cfg.cfl * s / (params.sound_speed + v_max)
+    cfl = scene.time.cfl * s / (params.sound_speed + v_max)
     force = 0.25 * math.sqrt(s / a_max) if a_max > 0 else math.inf
     viscous = 0.125 * s * s / nu if nu > 0 else math.inf
-    return StepLimits(cfl=cfl, force=force, viscous=viscous,
-                      dt=min(time_cfg.max_dt, cfl, force, viscous))
+    return StepLimits(cfl=cfl, force=force, viscous=viscous, heat=heat,
+                      dt=min(scene.time.max_dt, cfl, force, viscous, heat))
 
 
 @ti.data_oriented
@@ -139,7 +168,23 @@ class Simulation:
         self.grid = NeighborGrid(lat.origin - pad, lat.inner_hi + pad, self.params.h, self.n,
                                  cells_per_h=CELLS_PER_H, max_neighbors=MAX_NEIGHBORS)
         self.sph = WCSPH(self.particles, self.grid, self.params)
-        self._reduce_out = ti.field(ti.f64, (len(KIND_NAMES), 3))
+        self.heat = None
+        self.emitters = None
+        if plan_.thermal.enabled:
+            self.heat = HeatSolver(self.particles, self.grid, self.params.h, plan_.thermal,
+                                   self.params.rest_density)
+            if self.scene.emitters:
+                self.emitters = Emitters(
+                    self.particles, self.heat, self.scene.emitters,
+                    air_c=float(self.scene.materials.air.heat_capacity),
+                    melting_point=plan_.thermal.melting_point, time_scale=plan_.thermal.time_scale)
+        self._tmf = ti.field(ti.f32, len(KIND_NAMES))
+        for k, f in enumerate(plan_.thermal.thermal_mass_factor):
+            self._tmf[k] = f
+        p0 = self.built.particles
+        ice = p0.kind == KIND_ICE
+        self.initial_ice_mass = float(p0.m[ice].astype(np.float64).sum())
+        self._reduce_out = ti.field(ti.f64, (len(KIND_NAMES), 6))
         self.time = 0.0
         self.frame = 0
         self.steps = 0
@@ -156,20 +201,34 @@ class Simulation:
         fields, scratch = self.particles.reordered
         self.grid.reorder(fields, scratch, self.n)
 
+    def _heat(self, dt: float):
+        self.heat.conduct(self.n, dt)
+        if self.emitters is not None:
+            self.emitters.set_time(self.time)
+            self.emitters.apply(self.n, dt)
+
     def _next_dt(self, a_max: float, v_max: float) -> float:
-        self.limits = step_limits(self.params, self.scene.time, a_max, v_max)
+        self.limits = step_limits(self.params, self.scene, self.plan.alpha_heat, a_max, v_max)
         return self.limits.dt
 
     def step(self, dt: Optional[float] = None) -> float:
         """Advance one step of ``dt`` (default: the adaptive dt). Returns the dt used."""
         dt = float(self.dt if dt is None else dt)
         T = self.timers
+        moving = not self.scene.sph.frozen
         T.run("neighbors", self._neighbors)
         T.run("density", self.sph.density_pressure, self.n)
-        T.run("boundary", self.sph.boundary_pressure, self.n)
-        T.run("forces", self.sph.forces, self.n)
-        T.run("integrate", self.sph.integrate, self.n, dt)
-        a_max, v_max, n_bad = self.sph.read_stats()
+        if moving:
+            T.run("boundary", self.sph.boundary_pressure, self.n)
+            T.run("forces", self.sph.forces, self.n)
+        if self.heat is not None:
+            T.run("heat", self._heat, dt)
+            T.run("phase", self.heat.change_phase, self.n)
+        if moving:
+            T.run("integrate", self.sph.integrate, self.n, dt)
+            a_max, v_max, n_bad = self.sph.read_stats()
+        else:
+            a_max, v_max, n_bad = 0.0, 0.0, 0
         self.time += dt
         self.steps += 1
         if n_bad:
@@ -219,25 +278,39 @@ class Simulation:
     def _reduce(self):
         for k, c in self._reduce_out:
             self._reduce_out[k, c] = 0.0
+        L = self.plan.thermal.latent_heat
         for i in range(self.n):
             k = self.particles.model.kind[i]
             if self.particles.model.obj[i] >= 0:
-                m = ti.cast(self.particles.model.m[i], ti.f64)
+                m = ti.cast(self.particles.model.m[i] * self._tmf[k], ti.f64)  # physical mass
                 v = self.particles.state.v[i]
+                h = self.particles.state.h[i]
                 self._reduce_out[k, 0] += 1.0
                 self._reduce_out[k, 1] += m
                 self._reduce_out[k, 2] += 0.5 * m * ti.cast(v.dot(v), ti.f64)
+                self._reduce_out[k, 3] += m * ti.cast(h, ti.f64)
+                self._reduce_out[k, 4] += ti.cast(self.particles.state.T[i], ti.f64)
+                if k == KIND_ICE:  # the part of an ice particle not yet melted
+                    self._reduce_out[k, 5] += m * ti.cast(1.0 - ti.math.clamp(h / L, 0.0, 1.0), ti.f64)
 
     def diagnostics(self) -> dict:
-        """Counts, mass (kg) and kinetic energy (J) per kind, walls excluded."""
+        """Per kind (walls excluded): counts, mass (kg), mean temperature (degC); kinetic
+        energy (J) of the fluids, thermal energy (J, enthalpy from ice at the melting
+        point, walls and fixed-temperature solids included), melted fraction of the ice
+        present at the start (by mass, partial melting counted)."""
         self._reduce()
         r = self._reduce_out.to_numpy()
         counts = {k: int(r[i, 0]) for i, k in enumerate(KIND_NAMES)}
         mass = {k: float(r[i, 1]) for i, k in enumerate(KIND_NAMES)}
         fluid = [i for i, k in enumerate(KIND_NAMES) if k in ("water", "air")]
+        melted = (1.0 - r[KIND_ICE, 5] / self.initial_ice_mass) if self.initial_ice_mass > 0 else 0.0
         return {
             "counts": counts,
             "mass": mass,
             "total_mass": float(sum(mass[k] for k in KIND_NAMES if k != "solid")),
             "kinetic_energy": float(sum(r[i, 2] for i in fluid)),
+            "thermal_energy": float(r[:, 3].sum()),
+            "mean_temperature": {k: (float(r[i, 4] / r[i, 0]) if r[i, 0] > 0 else None)
+                                 for i, k in enumerate(KIND_NAMES)},
+            "melted_fraction": float(melted),
         }

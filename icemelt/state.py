@@ -2,9 +2,12 @@
 
 Three groups (after Warp's Model/State split):
   * ``model``   per-particle constants that travel with the particle when arrays are
-                reordered: mass m (kg), kind (KIND_*), obj (scene object index, -1
-                for domain walls);
-  * ``state``   per-particle dynamic values, also reordered: x (m), v (m/s);
+                reordered: mass m (kg, the mass in the momentum equation), kind
+                (KIND_*; changes only when ice melts or water freezes), obj (scene
+                object index, -1 for domain walls), flags (FLAG_*);
+  * ``state``   per-particle dynamic values, also reordered: x (m), v (m/s),
+                h (J/kg, specific enthalpy; 0 = ice at the melting point),
+                T (degC, follows from h and kind);
   * ``scratch`` recomputed every step, never reordered: rho (kg/m^3), p (Pa),
                 vol (m^3, particle volume 1/sum_j W_ij), a (m/s^2).
 All fields use SOA layout, so a pass that reads only x streams only x.
@@ -22,11 +25,16 @@ KIND_SOLID = 3
 KIND_NAMES = ("water", "air", "ice", "solid")
 KIND_BY_NAME = {n: k for k, n in enumerate(KIND_NAMES)}
 
-ModelT = ti.types.struct(m=ti.f32, kind=ti.i32, obj=ti.i32)
-StateT = ti.types.struct(x=ti.math.vec3, v=ti.math.vec3)
+#: flags: the particle keeps its temperature / exchanges no heat
+FLAG_FIXED_T = 1
+FLAG_INSULATED = 2
 
-# Bytes per particle: model + state + their sort scratch + scratch + grid key/slot.
-BYTES_PER_PARTICLE = 2 * (4 + 4 + 4) + 2 * (12 + 12) + (4 + 4 + 4 + 12) + 8
+ModelT = ti.types.struct(m=ti.f32, kind=ti.i32, obj=ti.i32, flags=ti.i32)
+StateT = ti.types.struct(x=ti.math.vec3, v=ti.math.vec3, h=ti.f32, T=ti.f32)
+
+#: Bytes per particle: model + state, their sort scratch, scratch fields, grid
+#: key/slot, the boundary flag and a neighbour list of MAX_NEIGHBORS (64) entries.
+BYTES_PER_PARTICLE = 2 * 16 + 2 * 32 + (4 + 4 + 4 + 12) + 8 + 4 + 4 * 65
 
 
 @dataclass
@@ -34,7 +42,9 @@ class ParticleArrays:
     """Host-side particle data (numpy), the input to :class:`Particles`.
 
     x: (N, 3) float32 m; v: (N, 3) float32 m/s; m: (N,) float32 kg;
-    kind: (N,) int32 KIND_*; obj: (N,) int32 object index or -1.
+    kind: (N,) int32 KIND_*; obj: (N,) int32 object index or -1;
+    h: (N,) float32 J/kg specific enthalpy; T: (N,) float32 degC (consistent with h);
+    flags: (N,) int32 FLAG_*.
     """
 
     x: np.ndarray
@@ -42,6 +52,18 @@ class ParticleArrays:
     m: np.ndarray
     kind: np.ndarray
     obj: np.ndarray
+    h: np.ndarray = None
+    T: np.ndarray = None
+    flags: np.ndarray = None
+
+    def __post_init__(self):
+        n = self.n
+        if self.h is None:
+            self.h = np.zeros(n, np.float32)
+        if self.T is None:
+            self.T = np.zeros(n, np.float32)
+        if self.flags is None:
+            self.flags = np.zeros(n, np.int32)
 
     @property
     def n(self) -> int:
@@ -72,6 +94,9 @@ class Particles:
         self.model.m.from_numpy(np.ascontiguousarray(arrays.m, dtype=np.float32))
         self.model.kind.from_numpy(np.ascontiguousarray(arrays.kind, dtype=np.int32))
         self.model.obj.from_numpy(np.ascontiguousarray(arrays.obj, dtype=np.int32))
+        self.model.flags.from_numpy(np.ascontiguousarray(arrays.flags, dtype=np.int32))
+        self.state.h.from_numpy(np.ascontiguousarray(arrays.h, dtype=np.float32))
+        self.state.T.from_numpy(np.ascontiguousarray(arrays.T, dtype=np.float32))
 
     @property
     def reordered(self):
@@ -84,5 +109,6 @@ class Particles:
             "x": self.state.x.to_numpy(), "v": self.state.v.to_numpy(),
             "m": self.model.m.to_numpy(), "kind": self.model.kind.to_numpy(),
             "obj": self.model.obj.to_numpy(), "rho": self.rho.to_numpy(),
-            "p": self.p.to_numpy(),
+            "p": self.p.to_numpy(), "h": self.state.h.to_numpy(), "T": self.state.T.to_numpy(),
+            "flags": self.model.flags.to_numpy(),
         }

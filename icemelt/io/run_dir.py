@@ -127,15 +127,18 @@ def frame_record(*, frame: int, time: float, dt: float, steps: int, total_steps:
 
     Keys: frame (-), time (s, simulated), dt (s, the adaptive step at frame end),
     steps (this frame), total_steps, counts {kind: n}, mass {kind: kg}, total_mass (kg,
-    all moving kinds), kinetic_energy (J), stages {stage: s wall time this frame},
-    wall_time (s, the whole frame including output).
+    water + ice + air), kinetic_energy (J), then every other diagnostic of the solver
+    (thermal_energy J, mean_temperature {kind: degC}, melted_fraction -, ...), stages
+    {stage: s wall time this frame}, wall_time (s, the whole frame including output).
     """
-    return _jsonable({
+    record = {
         "frame": frame, "time": time, "dt": dt, "steps": steps, "total_steps": total_steps,
         "counts": diagnostics["counts"], "mass": diagnostics.get("mass", {}),
         "total_mass": diagnostics["total_mass"], "kinetic_energy": diagnostics["kinetic_energy"],
-        "stages": dict(stages), "wall_time": wall_time,
-    })
+    }
+    record.update({k: v for k, v in diagnostics.items() if k not in record})
+    record.update({"stages": dict(stages), "wall_time": wall_time})
+    return _jsonable(record)
 
 
 class FrameLog:

@@ -8,8 +8,9 @@ whole number of spacings is rounded down (and logged). Domain walls are
 particles at the wall a full kernel support.
 
 Where sources overlap, the first source wins in this order: solid objects, ice
-objects, water objects, water blocks (then scene order inside each group). Parts of
-objects outside the domain interior are cut off.
+objects, water objects, air objects, water blocks (then scene order inside each
+group); with ``air.enabled`` every lattice point left over becomes air at the
+ambient temperature. Parts of objects outside the domain interior are cut off.
 """
 import logging
 import math
@@ -19,12 +20,14 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from icemelt.state import (BYTES_PER_PARTICLE, KIND_BY_NAME, KIND_NAMES, KIND_SOLID,
-                           KIND_WATER, ParticleArrays)
+from icemelt.state import (BYTES_PER_PARTICLE, FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR,
+                           KIND_BY_NAME, KIND_ICE, KIND_NAMES, KIND_SOLID, KIND_WATER,
+                           ParticleArrays)
+from icemelt.thermal.phase import enthalpy_np
 
 log = logging.getLogger(__name__)
 
-_PRIORITY = {"solid": 0, "ice": 1, "water": 2}
+_PRIORITY = {"solid": 0, "ice": 1, "water": 2, "air": 3}
 
 
 @dataclass
@@ -133,18 +136,22 @@ def _object_indices(obj, mesh_path, lat: Lattice) -> np.ndarray:
 
 
 def build_particles(loaded, mass_volume: float, wall_layers: int) -> BuiltScene:
-    """Voxelize every source of ``loaded`` (a LoadedScene) and lay the walls.
+    """Voxelize every source of ``loaded`` (a LoadedScene), fill air, lay the walls.
 
     ``mass_volume`` is the volume (m^3) that one particle's mass represents:
-    m = rest_density(kind) * mass_volume.
+    m = rest_density(kind) * mass_volume, with air at its own temperature (eq. 5)
+    and ``air.mass_scale`` times heavier. Initial enthalpies follow each source's
+    temperature (see :mod:`icemelt.thermal.phase`).
     """
     scene = loaded.scene
     lat = make_lattice(scene, wall_layers)
     mesh_paths = loaded.mesh_paths()
     names = [o.name or f"object{i}" for i, o in enumerate(scene.objects)]
     names += [f"water_block{b}" for b in range(len(scene.water_blocks))]
+    air_fill_id = len(names)
+    names.append("air")
 
-    sources = []  # (priority, order, idx, kind, temperature, velocity, obj id)
+    sources = []  # (priority, obj id, idx, kind, velocity, temperature, flags)
     for i, o in enumerate(scene.objects):
         idx = _object_indices(o, mesh_paths[i], lat)
         keep = lat.inside(idx)
@@ -155,39 +162,57 @@ def build_particles(loaded, mass_volume: float, wall_layers: int) -> BuiltScene:
         if len(idx) == 0:
             log.warning("object %s has no particle inside the domain at spacing %g",
                         names[i], lat.spacing)
-        sources.append((_PRIORITY[o.kind], i, idx, KIND_BY_NAME[o.kind], o.velocity))
+        flags = (FLAG_FIXED_T if o.fixed_temperature else 0) | (FLAG_INSULATED if o.insulated else 0)
+        sources.append((_PRIORITY[o.kind], i, idx, KIND_BY_NAME[o.kind], o.velocity,
+                        o.temperature, flags))
     for b, wb in enumerate(scene.water_blocks):
         idx = _block_indices(lat, wb.lo, wb.hi)
         oid = len(scene.objects) + b
-        sources.append((3, oid, idx, KIND_WATER, wb.velocity))
+        sources.append((4, oid, idx, KIND_WATER, wb.velocity, wb.temperature, 0))
     sources.sort(key=lambda s: (s[0], s[1]))
 
     taken = np.zeros(tuple(int(d) for d in lat.dims), dtype=bool)
-    parts_idx, parts_kind, parts_obj, parts_v = [], [], [], []
-    for _, oid, idx, kind, vel in sources:
+    parts = []
+    for _, oid, idx, kind, vel, temp, flags in sources:
         if len(idx) == 0:
             continue
         free = ~taken[idx[:, 0], idx[:, 1], idx[:, 2]]
         idx = idx[free]
         taken[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-        parts_idx.append(idx)
-        parts_kind.append(np.full(len(idx), kind, np.int32))
-        parts_obj.append(np.full(len(idx), oid, np.int32))
-        parts_v.append(np.tile(np.asarray(vel, np.float32), (len(idx), 1)))
+        parts.append((idx, kind, oid, vel, temp, flags))
+    if scene.air.enabled:
+        idx = np.argwhere(~taken).astype(np.int32)
+        parts.append((idx, KIND_AIR, air_fill_id, (0.0, 0.0, 0.0), scene.air.temperature, 0))
 
     walls = wall_indices(lat)
-    parts_idx.append(walls)
-    parts_kind.append(np.full(len(walls), KIND_SOLID, np.int32))
-    parts_obj.append(np.full(len(walls), -1, np.int32))
-    parts_v.append(np.zeros((len(walls), 3), np.float32))
+    if scene.domain.wall_temperature is None:
+        parts.append((walls, KIND_SOLID, -1, (0.0, 0.0, 0.0), 0.0, FLAG_INSULATED))
+    else:
+        parts.append((walls, KIND_SOLID, -1, (0.0, 0.0, 0.0), scene.domain.wall_temperature,
+                      FLAG_FIXED_T))
 
-    idx = np.concatenate(parts_idx)
-    kind = np.concatenate(parts_kind)
+    idx = np.concatenate([p[0] for p in parts])
+    rep = lambda col, dtype: np.concatenate(  # noqa: E731  one value per source, repeated
+        [np.full(len(p[0]), p[col], dtype) for p in parts])
+    kind = rep(1, np.int32)
+    T = rep(4, np.float32)
+    mats = scene.materials
+    c = np.array([getattr(mats, k).heat_capacity for k in KIND_NAMES])
     rest = np.array([_rest_density(scene, k) for k in range(len(KIND_NAMES))], np.float64)
+    rest[KIND_AIR] *= scene.air.mass_scale
+    rho0 = rest[kind]
+    air = kind == KIND_AIR
+    rho0[air] = rho0[air] / (1.0 + T[air].astype(np.float64) * scene.air.theta)
+    ice = kind == KIND_ICE
+    tm = scene.heat.melting_point
+    if np.any(T[ice] > tm):
+        log.warning("ice above the melting point (%g degC) starts at %g degC", tm, tm)
+        T[ice] = np.minimum(T[ice], tm)
     arrays = ParticleArrays(
-        x=lat.points(idx), v=np.concatenate(parts_v),
-        m=(rest[kind] * mass_volume).astype(np.float32), kind=kind,
-        obj=np.concatenate(parts_obj))
+        x=lat.points(idx),
+        v=np.concatenate([np.tile(np.asarray(p[3], np.float32), (len(p[0]), 1)) for p in parts]),
+        m=(rho0 * mass_volume).astype(np.float32), kind=kind, obj=rep(2, np.int32),
+        h=enthalpy_np(kind, T, c, scene.heat.latent_heat, tm), T=T, flags=rep(5, np.int32))
     counts = {name: int((kind == k).sum()) for k, name in enumerate(KIND_NAMES)}
     counts["wall"] = int(len(walls))
     counts["solid"] -= counts["wall"]
@@ -205,11 +230,12 @@ def memory_estimate_bytes(n_particles: int, n_cells: int) -> int:
 
 
 def sound_speed_default(scene, built: BuiltScene) -> float:
-    """10 sqrt(2 |g| H) with H the height of the highest water above the floor (m/s),
-    and at least ten times the fastest initial speed (Monaghan 1994)."""
+    """10 sqrt(2 |g| H) with H the height of the highest fluid (water, or air when the
+    scene has air) above the floor (m/s), and at least ten times the fastest initial
+    speed (Monaghan 1994)."""
     g = float(np.linalg.norm(scene.gravity))
     p = built.particles
-    water = p.kind == KIND_WATER
+    water = (p.kind == KIND_WATER) | (p.kind == KIND_AIR)
     if g > 0:
         gdir = -np.asarray(scene.gravity, np.float64) / g
         floor = min(float(np.dot(c, gdir)) for c in _corners(scene))

@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictFloat, field_validator,
 from icemelt.scene.render_schema import Render
 from icemelt.scene.schema_base import PositiveFloat, Strict, Vec3, _finite3
 from icemelt.scene.surface_schema import Surface
+from icemelt.scene.thermal_schema import Air, Emitter, Heat
 
 
 class Domain(Strict):
@@ -21,6 +22,8 @@ class Domain(Strict):
 
     lo: Vec3 = Field((0.0, 0.0, 0.0), description="lower corner (m)")
     hi: Vec3 = Field((1.0, 1.0, 1.0), description="upper corner (m)")
+    wall_temperature: Optional[Annotated[StrictFloat, Field(ge=-273.15, le=5000, allow_inf_nan=False)]] = Field(
+        None, description="walls held at this temperature (degC); default: insulated walls")
 
     _f = field_validator("lo", "hi")(_finite3)
 
@@ -49,12 +52,13 @@ class Time(Strict):
 
 
 class SPH(Strict):
-    """Weakly compressible SPH settings (Mueller 2003 kernels, paper eq. 2-3)."""
+    """Weakly compressible SPH settings (paper eq. 2-4; kernels in docs/model.md)."""
 
     smoothing_ratio: Annotated[StrictFloat, Field(ge=1.5, le=3.0)] = Field(2.0, description="kernel support radius h over particle spacing (-); 2.0 gives about 33 neighbours")
-    sound_speed: Optional[PositiveFloat] = Field(None, description="numerical speed of sound (m/s); default 10*sqrt(2 g H) with H the domain height, so density stays within about 1% of rest")
+    sound_speed: Optional[PositiveFloat] = Field(None, description="numerical speed of sound (m/s); default 10*sqrt(2 g H) with H the height of the highest fluid (water, or air when enabled) above the floor, so density stays within about 1% of rest")
     artificial_viscosity: Annotated[StrictFloat, Field(ge=0, le=1)] = Field(0.02, description="Monaghan artificial viscosity alpha (-) added to the physical viscosity for stability")
-    clamp_negative_pressure: bool = Field(True, description="clip negative water pressure to zero at free surfaces (avoids tensile clumping)")
+    clamp_negative_pressure: bool = Field(True, description="clip negative water pressure to zero at free surfaces (avoids tensile clumping); air is always clipped, eq. (4)")
+    frozen: bool = Field(False, description="hold every particle still: only heat and phase change run (conduction studies)")
 
 
 class Material(Strict):
@@ -131,7 +135,7 @@ class Capsule(Strict):
 
 
 Primitive = Annotated[Union[Box, Sphere, Cylinder, Capsule], Field(discriminator="type")]
-Kind = Literal["ice", "water", "solid"]
+Kind = Literal["ice", "water", "solid", "air"]
 
 
 class SceneObject(Strict):
@@ -143,7 +147,7 @@ class SceneObject(Strict):
     """
 
     name: Optional[str] = Field(None, description="label used in logs and exports; default object<index>")
-    kind: Kind = Field(description="ice | water | solid")
+    kind: Kind = Field(description="ice | water | solid | air (air: a region of air at its own temperature)")
     mesh: Optional[str] = Field(None, description="path of a triangle mesh (obj, ply, stl, glb, off), relative to the scene file")
     primitive: Optional[Primitive] = Field(None, description="a primitive shape instead of a mesh")
     scale: Union[PositiveFloat, Vec3] = Field(1.0, description="uniform or per-axis scale (-)")
@@ -152,6 +156,8 @@ class SceneObject(Strict):
     temperature: Annotated[StrictFloat, Field(ge=-273.15, le=5000, allow_inf_nan=False)] = Field(
         0.0, description="initial temperature (degC)")
     velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial velocity of water or ice (m/s)")
+    fixed_temperature: bool = Field(False, description="solids only: hold the temperature (e.g. the paper's 0 degC supports)")
+    insulated: bool = Field(False, description="solids only: exchange no heat")
 
     _f = field_validator("rotation", "position", "velocity")(_finite3)
 
@@ -166,6 +172,10 @@ class SceneObject(Strict):
     def _one_source(self):
         if (self.mesh is None) == (self.primitive is None):
             raise ValueError("give exactly one of 'mesh' or 'primitive'")
+        if self.kind != "solid" and (self.fixed_temperature or self.insulated):
+            raise ValueError("fixed_temperature and insulated apply to solid objects only")
+        if self.fixed_temperature and self.insulated:
+            raise ValueError("a solid is either fixed_temperature or insulated, not both")
         return self
 
 
@@ -211,6 +221,9 @@ class Scene(Strict):
     materials: Materials = Field(default_factory=Materials, description="material constants")
     objects: List[SceneObject] = Field(default_factory=list, description="meshes and primitives")
     water_blocks: List[WaterBlock] = Field(default_factory=list, description="boxes of water")
+    heat: Heat = Field(default_factory=Heat, description="conduction and melting")
+    air: Air = Field(default_factory=Air, description="the particle air model")
+    emitters: List[Emitter] = Field(default_factory=list, description="heat sources")
     output: Output = Field(default_factory=Output, description="output settings")
     surface: Surface = Field(default_factory=Surface, description="marching-cubes surfaces")
     render: Render = Field(default_factory=Render, description="pictures: camera, lights, samples")

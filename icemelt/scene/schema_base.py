@@ -17,6 +17,8 @@ class Strict(BaseModel):
 
 
 def _finite3(v):
+    if v is None:  # optional vectors
+        return v
     if any(not math.isfinite(c) for c in v):
         raise ValueError("components must be finite")
     return v

@@ -32,6 +32,7 @@ from icemelt.sph.kernels import cubic, cubic_grad
 from icemelt.sph.pressure import linear_eos
 from icemelt.sph.viscosity import pair_mean_viscous_force
 from icemelt.state import KIND_AIR, KIND_ICE, KIND_SOLID, KIND_WATER
+from icemelt.thermal.air import air_rest_density, buoyancy_acceleration
 
 WallAcc = ti.types.struct(w=ti.f32, pw=ti.f32, rw=ti.math.vec3)
 ForceAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, p=ti.f32, vol=ti.f32, mu=ti.f32)
@@ -51,6 +52,10 @@ class SPHParams:
     clamp_negative_pressure: bool
     box_lo: Tuple[float, float, float]   # inner faces of the walls (m)
     box_hi: Tuple[float, float, float]
+    air_theta: float = 0.0               # eq. (5) (1/degC)
+    buoyancy_sigma: float = 0.0          # eq. (6) (m/s^2 degC)
+    buoyancy_t_max: float = 200.0        # eq. (6) (degC)
+    gather_static: bool = False          # lists for ice/solid objects too (heat needs them)
 
     @property
     def stiffness(self) -> float:
@@ -151,9 +156,18 @@ class WCSPH:
                 rho = self.P.model.m[i] * delta
                 self.P.rho[i] = rho
                 self.P.vol[i] = 1.0 / delta
-                self.P.p[i] = linear_eos(rho, rho0, ti.static(self.prm.stiffness),
-                                         ti.static(self.prm.clamp_negative_pressure))
+                if kind == KIND_AIR:  # eq. (5) rest density, eq. (4) clipped pressure
+                    rho0 = air_rest_density(rho0, self.P.state.T[i], self.prm.air_theta)
+                    self.P.p[i] = linear_eos(rho, rho0, ti.static(self.prm.stiffness), True)
+                else:
+                    self.P.p[i] = linear_eos(rho, rho0, ti.static(self.prm.stiffness),
+                                             ti.static(self.prm.clamp_negative_pressure))
             else:
+                if ti.static(self.prm.gather_static):
+                    if self.P.model.obj[i] >= 0:
+                        unused = 0.0
+                        self.grid.gather(i, self.P.state.x, ti.static(self.prm.h),
+                                         self._density_task, unused)
                 self.P.rho[i] = rho0
                 self.P.vol[i] = 1.0 * self.prm.lattice_volume
                 self.P.p[i] = 0.0
@@ -191,6 +205,10 @@ class WCSPH:
                                p=self.P.p[i], vol=self.P.vol[i], mu=self.mu[kind])
                 self.grid.for_each_neighbor(i, self.P.state.x, self._force_task, acc)
                 a = acc.f / self.P.model.m[i] + g
+                if ti.static(self.prm.buoyancy_sigma > 0.0):
+                    if kind == KIND_AIR:  # eq. (6), against gravity
+                        a -= g.normalized() * buoyancy_acceleration(
+                            self.P.state.T[i], self.prm.buoyancy_sigma, self.prm.buoyancy_t_max)
                 ti.atomic_max(self.stats[0], ti.bit_cast(a.dot(a), ti.i32))
             self.P.a[i] = a
 

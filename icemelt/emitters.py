@@ -1,0 +1,93 @@
+"""Heat emitters (Domaradzki et al. 2014, Fig. 2b): a region that heats the air in it
+and pushes it.
+
+A temperature emitter drives the enthalpy of the air in its region toward that of its
+temperature with time constant relax_time; a power emitter shares its power over the
+region by volume (air particle i receives P V_i / V_region; the part of the region
+filled by other kinds receives nothing), scaled by heat.time_scale like every heat flow.
+A non-zero push velocity relaxes the air's velocity toward it with the same time
+constant. Emitters switch on and off by their schedule.
+"""
+import math
+
+import numpy as np
+import taichi as ti
+
+from icemelt.state import KIND_AIR
+
+MODE_TEMPERATURE = 0
+MODE_POWER = 1
+
+
+@ti.data_oriented
+class Emitters:
+    """All emitters of a scene in small fields; ``apply`` is one pass over particles."""
+
+    def __init__(self, particles, heat, emitters, air_c: float, melting_point: float,
+                 time_scale: float):
+        self.P = particles
+        self.heat = heat
+        self.specs = list(emitters)
+        self.n_em = len(self.specs)
+        m = max(self.n_em, 1)
+        self.shape = ti.field(ti.i32, m)        # 0 box, 1 sphere
+        self.lo = ti.Vector.field(3, ti.f32, m)  # box lo, or sphere centre
+        self.hi = ti.Vector.field(3, ti.f32, m)  # box hi, or (radius, 0, 0)
+        self.mode = ti.field(ti.i32, m)
+        self.value = ti.field(ti.f32, m)        # target h (J/kg) or power density (W/m^3)
+        self.inv_tau = ti.field(ti.f32, m)
+        self.vel = ti.Vector.field(3, ti.f32, m)
+        self.push = ti.field(ti.i32, m)
+        self.active = ti.field(ti.i32, m)
+        self._active_host = [None] * m
+        for e, spec in enumerate(self.specs):
+            r = spec.region
+            if r.type == "box":
+                self.shape[e], self.lo[e], self.hi[e] = 0, r.lo, r.hi
+            else:
+                self.shape[e], self.lo[e], self.hi[e] = 1, r.center, (r.radius, 0.0, 0.0)
+            if spec.temperature is not None:
+                self.mode[e] = MODE_TEMPERATURE
+                self.value[e] = air_c * (spec.temperature - melting_point)
+            else:
+                self.mode[e] = MODE_POWER
+                self.value[e] = spec.power / r.volume * time_scale
+            self.inv_tau[e] = 1.0 / spec.relax_time
+            self.vel[e] = spec.velocity
+            self.push[e] = int(math.sqrt(sum(c * c for c in spec.velocity)) > 0)
+
+    def set_time(self, t: float) -> None:
+        """Switch emitters by their schedules (writes only on a change)."""
+        for e, spec in enumerate(self.specs):
+            on = int(spec.active(t))
+            if self._active_host[e] != on:
+                self.active[e] = on
+                self._active_host[e] = on
+
+    @ti.func
+    def _inside(self, e, x):
+        inside = False
+        if self.shape[e] == 0:
+            inside = (x >= self.lo[e]).all() and (x <= self.hi[e]).all()
+        else:
+            d = x - self.lo[e]
+            inside = d.dot(d) <= self.hi[e][0] * self.hi[e][0]
+        return inside
+
+    @ti.kernel
+    def apply(self, n: ti.i32, dt: ti.f32):
+        for i in range(n):
+            if self.P.model.kind[i] == KIND_AIR:
+                x = self.P.state.x[i]
+                for e in ti.static(range(self.n_em)):
+                    if self.active[e] and self._inside(e, x):
+                        w = ti.min(1.0, dt * self.inv_tau[e])
+                        if self.mode[e] == MODE_TEMPERATURE:
+                            h = self.P.state.h[i]
+                            self.P.state.h[i] = h + (self.value[e] - h) * w
+                        else:
+                            m_th = self.P.model.m[i] * self.heat.tmf[KIND_AIR]
+                            self.P.state.h[i] += self.value[e] * self.heat.volume(i) * dt / m_th
+                        if self.push[e]:
+                            v = self.P.state.v[i]
+                            self.P.state.v[i] = v + (self.vel[e] - v) * w

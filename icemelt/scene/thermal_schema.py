@@ -1,0 +1,107 @@
+"""Scene keys for heat, melting, the particle air model and heat emitters
+(Domaradzki et al. 2014, eq. 1, 4, 5, 6 and Fig. 2b). Temperatures in degC."""
+import math
+from typing import Annotated, List, Literal, Optional, Tuple, Union
+
+from pydantic import Field, StrictFloat, field_validator, model_validator
+
+from icemelt.scene.schema_base import PositiveFloat, Strict, Vec3, _finite3
+
+Temperature = Annotated[StrictFloat, Field(ge=-273.15, le=5000, allow_inf_nan=False)]
+
+
+class Heat(Strict):
+    """Conduction between particles of every kind and the ice/water phase change."""
+
+    enabled: bool = Field(True, description="conduct heat and melt (false: temperatures stay as set)")
+    latent_heat: PositiveFloat = Field(334_000.0, description="latent heat of fusion of ice (J/kg)")
+    melting_point: Annotated[StrictFloat, Field(ge=-100, le=100)] = Field(
+        0.0, description="melting temperature of ice (degC)")
+    refreezing: bool = Field(False, description="water that has given up all its latent heat turns back into ice")
+    time_scale: Annotated[StrictFloat, Field(ge=1.0, le=1e7)] = Field(
+        1.0, description="heat flows this many times faster than the flow moves (-): 1 is physical; "
+        "larger values show hours of melting in seconds of motion (visual effects)")
+    max_dt: PositiveFloat = Field(1e4, description="largest step when only heat runs (sph.frozen) (s); "
+                                  "otherwise time.max_dt applies")
+
+
+class Air(Strict):
+    """The particle air model: air fills the free space of the domain."""
+
+    enabled: bool = Field(False, description="fill the free space of the domain with air particles")
+    temperature: Temperature = Field(20.0, description="ambient temperature of the air fill (degC)")
+    mass_scale: Annotated[StrictFloat, Field(ge=1.0, le=1000.0)] = Field(
+        100.0, description="air particles are this many times heavier than air in the momentum "
+        "equation, shrinking the water/air density ratio (the paper's heavier air; thermal mass "
+        "stays physical) (-)")
+    theta: Annotated[StrictFloat, Field(ge=0.0, le=1.0)] = Field(
+        1.0 / 273.15, description="eq. (5): rest density rho0 / (1 + T theta) (1/degC); 1/273.15 "
+        "is the ideal gas at constant pressure, 0 switches the model off")
+    buoyancy_sigma: Annotated[StrictFloat, Field(ge=0.0, le=1e6)] = Field(
+        0.0, description="eq. (6): extra upward acceleration sigma / (T_max - T) on air "
+        "(m/s^2 degC); 0 switches it off")
+    buoyancy_t_max: Temperature = Field(
+        200.0, description="eq. (6): T_max, the highest temperature the model expects (degC)")
+
+
+class EmitterBox(Strict):
+    type: Literal["box"] = Field(description="an axis-aligned box")
+    lo: Vec3 = Field(description="lower corner (m)")
+    hi: Vec3 = Field(description="upper corner (m)")
+
+    _f = field_validator("lo", "hi")(_finite3)
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if any(h <= l for l, h in zip(self.lo, self.hi)):
+            raise ValueError("hi must exceed lo on every axis")
+        return self
+
+    @property
+    def volume(self) -> float:
+        return float(math.prod(h - l for l, h in zip(self.lo, self.hi)))
+
+
+class EmitterSphere(Strict):
+    type: Literal["sphere"] = Field(description="a sphere")
+    center: Vec3 = Field(description="centre (m)")
+    radius: PositiveFloat = Field(description="radius (m)")
+
+    _f = field_validator("center")(_finite3)
+
+    @property
+    def volume(self) -> float:
+        return 4.0 / 3.0 * math.pi * self.radius ** 3
+
+
+EmitterRegion = Annotated[Union[EmitterBox, EmitterSphere], Field(discriminator="type")]
+
+
+class Emitter(Strict):
+    """A heat source (the paper's Fig. 2b): heats and pushes the air in its region."""
+
+    name: Optional[str] = Field(None, description="label for logs; default emitter<index>")
+    region: EmitterRegion = Field(description="where it acts: box (lo, hi) or sphere (center, radius)")
+    temperature: Optional[Temperature] = Field(
+        None, description="air in the region is driven to this temperature (degC)")
+    power: Optional[Annotated[StrictFloat, Field(ge=0, le=1e9, allow_inf_nan=False)]] = Field(
+        None, description="or: heat delivered to the air in the region (W), shared by volume")
+    relax_time: PositiveFloat = Field(
+        0.05, description="time constant of the drive toward temperature and push velocity (s)")
+    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="push velocity given to air in the region (m/s)")
+    schedule: List[Tuple[StrictFloat, StrictFloat]] = Field(
+        default_factory=list, description="on intervals [[t_on, t_off], ...] (s); empty = always on")
+
+    _f = field_validator("velocity")(_finite3)
+
+    @model_validator(mode="after")
+    def _source(self):
+        if (self.temperature is None) == (self.power is None):
+            raise ValueError("give exactly one of 'temperature' or 'power'")
+        for on, off in self.schedule:
+            if not (math.isfinite(on) and math.isfinite(off) and off > on):
+                raise ValueError("schedule intervals must be [t_on, t_off] with t_off > t_on")
+        return self
+
+    def active(self, t: float) -> bool:
+        return not self.schedule or any(on <= t < off for on, off in self.schedule)
