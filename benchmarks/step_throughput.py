@@ -1,6 +1,7 @@
 """Particle-steps per second of the full solver step, with per-stage milliseconds.
 
     python benchmarks/step_throughput.py --particles 50000 100000 250000 [--arch cpu]
+    python benchmarks/step_throughput.py --case melt --particles 100000 250000
 
 The cases and the timing method are in :mod:`icemelt.bench` (also behind
 ``icemelt bench``): a dam break at spacing 0.01 m, h = 2 spacings, best of
@@ -21,6 +22,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--repeat", type=int, default=3, help="timed windows per case; the best is shown")
+    ap.add_argument("--case", choices=["dam_break", "melt"], default="dam_break")
     ap.add_argument("--arch", default="cpu")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--json", action="store_true", help="print one JSON object per case")
@@ -28,7 +30,7 @@ def main(argv=None) -> int:
     info = runtime.init(args.arch, threads=args.threads)
     print(f"backend {info.arch}, {info.threads or 'n/a'} CPU threads, cpu_count {os.cpu_count()}")
     for n in args.particles:
-        r = run_case(n, args.steps, args.warmup, args.repeat)
+        r = run_case(n, args.steps, args.warmup, args.repeat, args.case)
         print(json.dumps(r) if args.json else format_case(r))
         sys.stdout.flush()
     return 0

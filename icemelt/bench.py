@@ -1,7 +1,9 @@
 """Throughput measurement shared by ``icemelt bench`` and ``benchmarks/step_throughput.py``.
 
-Each case is a dam break: a cube of water at one end of a closed tank, at spacing
-0.01 m (h = 2 spacings, about 33 neighbours per bulk particle). The first steps (JIT
+Cases, at spacing 0.01 m (h = 2 spacings, about 33 neighbours per bulk particle):
+``dam_break``, a cube of water at one end of a closed tank (water SPH, heat on), and
+``melt``, the full step with air: water, an ice cube and warm air filling a tank
+(SPH + conduction between all kinds + air model + phase change). The first steps (JIT
 compilation, first sort) are excluded; timed steps are steps of the real adaptive-dt
 loop, in ``repeat`` windows of ``steps`` steps of which the fastest is kept (other
 load on the machine only ever slows a window down). Throughput counts moving
@@ -26,10 +28,32 @@ def dam_break(n_water: int, spacing: float = 0.01) -> dict:
     }
 
 
-def run_case(n_water: int, steps: int, warmup: int, repeat: int = 3) -> dict:
+def melt(n_particles: int, spacing: float = 0.01) -> dict:
+    """About ``n_particles`` of water, ice and air: a tank a x a x 0.6 a, its bottom
+    third water at 20 degC, an ice cube of a/4 on it, warm air (30 degC) above."""
+    a = max(8, round((n_particles / 0.6) ** (1.0 / 3.0))) * spacing
+    q = round(a / 4 / (2 * spacing)) * 2 * spacing  # cube edge, whole number of pairs
+    return {
+        "name": f"bench_melt_{n_particles}",
+        "domain": {"lo": [0, 0, 0], "hi": [a, a, 0.6 * a]},
+        "spacing": spacing,
+        "heat": {"time_scale": 100.0},
+        "air": {"enabled": True, "temperature": 30.0},
+        "water_blocks": [{"lo": [0, 0, 0], "hi": [a, a, 0.2 * a], "temperature": 20.0}],
+        "objects": [{"kind": "ice", "temperature": -5.0,
+                     "primitive": {"type": "box", "size": [q, q, q]},
+                     "position": [a / 2, a / 2, 0.2 * a + q / 2]}],
+        "time": {"fps": 1000},
+    }
+
+
+CASES = {"dam_break": dam_break, "melt": melt}
+
+
+def run_case(n_water: int, steps: int, warmup: int, repeat: int = 3, case: str = "dam_break") -> dict:
     from icemelt.solver import Simulation
 
-    loaded = scene_from_dict(dam_break(n_water), source=f"<bench {n_water}>")
+    loaded = scene_from_dict(CASES[case](n_water), source=f"<bench {case} {n_water}>")
     t0 = time.perf_counter()
     sim = Simulation(loaded)
     t_build = time.perf_counter() - t0
@@ -50,7 +74,8 @@ def run_case(n_water: int, steps: int, warmup: int, repeat: int = 3) -> dict:
     counts = sim.built.counts
     n_moving = counts["water"] + counts["air"]
     return {
-        "water": counts["water"], "wall": counts["wall"], "total": sim.n,
+        "case": case, "water": counts["water"], "air": counts["air"], "ice": counts["ice"],
+        "wall": counts["wall"], "total": sim.n,
         "steps": steps, "seconds": wall, "build_s": t_build,
         "particle_steps_per_s": n_moving * steps / wall,
         "ms_per_step": 1e3 * wall / steps,
@@ -62,7 +87,10 @@ def run_case(n_water: int, steps: int, warmup: int, repeat: int = 3) -> dict:
 def format_case(r: dict) -> str:
     """One line: counts, particle-steps/s, ms/step, neighbours, stage milliseconds."""
     stages = "  ".join(f"{k} {v:.2f}" for k, v in r["stage_ms"].items())
-    return (f"{r['water']:>8d} water + {r['wall']:>7d} wall: "
+    fluid = f"{r['water']:>8d} water"
+    if r.get("air") or r.get("ice"):
+        fluid += f" + {r['air']:>7d} air + {r['ice']:>6d} ice"
+    return (f"{fluid} + {r['wall']:>7d} wall: "
             f"{r['particle_steps_per_s'] / 1e6:6.2f} M particle-steps/s, "
             f"{r['ms_per_step']:7.2f} ms/step, {r['neighbours_per_particle']:.1f} neighbours  "
             f"[{stages}] ms")

@@ -37,6 +37,10 @@ log = logging.getLogger(__name__)
 #: Grid cells per support radius: 2 walks 25 rows of 5 cells (125 candidate lattice
 #: sites), 1 walks 9 rows of 3 cells (216 sites).
 CELLS_PER_H = 2
+#: Heat-diffusion step limit dt <= HEAT_DT_COEFF s^2 / alpha. The explicit conduction
+#: scheme's fastest (checkerboard) mode on the lattice decays at 5.8 alpha / s^2, so
+#: stability ends at 0.34; 0.25 keeps a margin.
+HEAT_DT_COEFF = 0.25
 #: Length of a particle's neighbour list; about 33 at rest with h = 2 spacings.
 MAX_NEIGHBORS = 64
 
@@ -125,11 +129,11 @@ class StepLimits:
 
 def step_limits(params: SPHParams, scene, alpha_heat: float, a_max: float, v_max: float) -> StepLimits:
     """dt <= cfl s / (c0 + v_max), 0.25 sqrt(s / a_max), 0.125 s^2 / nu_max (Monaghan 1992;
-    Morris et al. 1997), 0.1 s^2 / alpha (Cleary & Monaghan 1999) and time.max_dt, with s
+    Morris et al. 1997), 0.25 s^2 / alpha (see HEAT_DT_COEFF) and time.max_dt, with s
     the spacing (= smoothing length) and alpha the largest pair diffusivity times
     heat.time_scale. With sph.frozen only the heat limit and heat.max_dt apply."""
     s = params.spacing
-    heat = 0.1 * s * s / alpha_heat if alpha_heat > 0 else math.inf
+    heat = HEAT_DT_COEFF * s * s / alpha_heat if alpha_heat > 0 else math.inf
     if scene.sph.frozen:
         return StepLimits(cfl=math.inf, force=math.inf, viscous=math.inf, heat=heat,
                           dt=min(scene.heat.max_dt, heat))
@@ -167,12 +171,13 @@ class Simulation:
         pad = self.wall_layers * s
         self.grid = NeighborGrid(lat.origin - pad, lat.inner_hi + pad, self.params.h, self.n,
                                  cells_per_h=CELLS_PER_H, max_neighbors=MAX_NEIGHBORS)
-        self.sph = WCSPH(self.particles, self.grid, self.params)
         self.heat = None
         self.emitters = None
         if plan_.thermal.enabled:
             self.heat = HeatSolver(self.particles, self.grid, self.params.h, plan_.thermal,
                                    self.params.rest_density)
+        self.sph = WCSPH(self.particles, self.grid, self.params, heat=self.heat)
+        if self.heat is not None:
             if self.scene.emitters:
                 self.emitters = Emitters(
                     self.particles, self.heat, self.scene.emitters,

@@ -9,7 +9,8 @@ Three groups (after Warp's Model/State split):
                 h (J/kg, specific enthalpy; 0 = ice at the melting point),
                 T (degC, follows from h and kind);
   * ``scratch`` recomputed every step, never reordered: rho (kg/m^3), p (Pa),
-                vol (m^3, particle volume 1/sum_j W_ij), a (m/s^2).
+                vol (m^3, particle volume 1/sum_j W_ij), a (m/s^2), vth (m^3, rest
+                volume m / rho0 for conduction), kth (W/(m K), 0 when insulated).
 All fields use SOA layout, so a pass that reads only x streams only x.
 """
 
@@ -34,7 +35,7 @@ StateT = ti.types.struct(x=ti.math.vec3, v=ti.math.vec3, h=ti.f32, T=ti.f32)
 
 #: Bytes per particle: model + state, their sort scratch, scratch fields, grid
 #: key/slot, the boundary flag and a neighbour list of MAX_NEIGHBORS (64) entries.
-BYTES_PER_PARTICLE = 2 * 16 + 2 * 32 + (4 + 4 + 4 + 12) + 8 + 4 + 4 * 65
+BYTES_PER_PARTICLE = 2 * 16 + 2 * 32 + (4 + 4 + 4 + 12 + 8) + 8 + 4 + 4 * 65
 
 
 @dataclass
@@ -86,6 +87,8 @@ class Particles:
         self.p = ti.field(ti.f32, n)
         self.vol = ti.field(ti.f32, n)
         self.a = ti.Vector.field(3, ti.f32, n)
+        self.vth = ti.field(ti.f32, n)   # rest volume m / rho0 (m^3), for conduction
+        self.kth = ti.field(ti.f32, n)   # conductivity, 0 if insulated (W/(m K))
         self.load(arrays)
 
     def load(self, arrays: ParticleArrays) -> None:

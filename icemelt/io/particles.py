@@ -8,7 +8,8 @@ never leaves a half-written frame behind.
 npz arrays (N = particles written):
   x (N, 3) float32 m, v (N, 3) float32 m/s, kind (N,) int32 (index into
   ``kind_names``), obj (N,) int32 scene object index, rho (N,) float32 kg/m^3,
-  p (N,) float32 Pa, time () float64 s, frame () int64, kind_names (4,) str.
+  p (N,) float32 Pa, T (N,) float32 degC, h (N,) float32 J/kg (specific enthalpy from
+  ice at the melting point), time () float64 s, frame () int64, kind_names (4,) str.
 
 PLY: ``binary_little_endian 1.0``, one ``vertex`` element with
   float x y z (m), float vx vy vz (m/s), uchar kind, int obj;
@@ -26,7 +27,7 @@ import numpy as np
 from icemelt.state import KIND_NAMES
 
 #: Arrays copied from ``Particles.to_numpy()`` into a frame file.
-NPZ_FIELDS = ("x", "v", "kind", "obj", "rho", "p")
+NPZ_FIELDS = ("x", "v", "kind", "obj", "rho", "p", "T", "h")
 
 PLY_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
                       ("vx", "<f4"), ("vy", "<f4"), ("vz", "<f4"),

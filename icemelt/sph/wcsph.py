@@ -78,8 +78,10 @@ class WCSPH:
     the float order, and an integer atomic max is far cheaper than a float one.
     """
 
-    def __init__(self, particles, grid, params: SPHParams):
+    def __init__(self, particles, grid, params: SPHParams, heat=None):
         self.P = particles
+        self.heat = heat
+        self._has_heat = heat is not None
         self.grid = grid
         self.prm = params
         self.rest_density = ti.field(ti.f32, 4)
@@ -146,6 +148,8 @@ class WCSPH:
     def density_pressure(self, n: ti.i32):
         """rho, V and p of every particle (one pass over neighbours)."""
         for i in range(n):
+            if ti.static(self._has_heat):
+                self.heat.prepare(i)
             kind = self.P.model.kind[i]
             rho0 = self.rest_density[kind]
             if self._moves(kind):

@@ -73,13 +73,10 @@ class HeatSolver:
         @ti.func
         def conduction_task(i, j, r_vec, r2, acc: ti.template()):
             if r2 > 0.0:
-                k_j = 0.0
-                if P.model.flags[j] & FLAG_INSULATED == 0:
-                    k_j = self.k[P.model.kind[j]]
-                k_ij = harmonic_mean(acc.k, k_j)
+                k_ij = harmonic_mean(acc.k, P.kth[j])
                 if k_ij > 0.0:
                     grad = cubic_grad(r_vec, ti.sqrt(r2), h)
-                    acc.q += pair_heat_flow(acc.vol, self.volume(j), k_ij, acc.T, P.state.T[j],
+                    acc.q += pair_heat_flow(acc.vol, P.vth[j], k_ij, acc.T, P.state.T[j],
                                             lap_factor(r_vec, r2, grad, h))
 
         self._conduction_task = conduction_task
@@ -93,6 +90,16 @@ class HeatSolver:
             rho0 = air_rest_density(rho0, self.P.state.T[i], self.prm.air_theta)
         return self.P.model.m[i] / rho0
 
+    @ti.func
+    def prepare(self, i):
+        """Per-particle conduction inputs vth, kth of particle i, for its neighbours
+        (called by the density pass, after the reorder and before conduction)."""
+        k = self.k[self.P.model.kind[i]]
+        if self.P.model.flags[i] & FLAG_INSULATED:
+            k = 0.0
+        self.P.kth[i] = k
+        self.P.vth[i] = self.volume(i)
+
     @ti.kernel
     def conduct(self, n: ti.i32, dt: ti.f32):
         """h += dt * time_scale * P_i / (thermal mass) for every particle that has a
@@ -102,7 +109,7 @@ class HeatSolver:
             flags = self.P.model.flags[i]
             if self.P.model.obj[i] >= 0 and flags & (FLAG_FIXED_T | FLAG_INSULATED) == 0:
                 kind = self.P.model.kind[i]
-                acc = HeatAcc(q=0.0, T=self.P.state.T[i], k=self.k[kind], vol=self.volume(i))
+                acc = HeatAcc(q=0.0, T=self.P.state.T[i], k=self.P.kth[i], vol=self.P.vth[i])
                 self.grid.for_each_neighbor(i, self.P.state.x, self._conduction_task, acc)
                 self.P.state.h[i] += (dt * scale) * acc.q / (self.P.model.m[i] * self.tmf[kind])
 

@@ -1,0 +1,58 @@
+# The paper's Fig. 3: an ice dinosaur on two 0 degC supports melting in warm air.
+# Run it:  icemelt run            (this is the default scene)
+name: dinosaur
+description: >
+  An ice dinosaur (scenes/meshes/dinosaur.obj, made by make_dinosaur.py) standing on
+  a support under its feet, its thin arms resting on a second one; both supports are
+  held at 0 degC. Warm air (30 degC) fills the room, whose walls are held at 30 degC,
+  and a heater on the right blows 70 degC air at the sculpture. Visual settings, not
+  physical ones: heat flows 4000 times faster than the air moves (6 s of motion show
+  about 7 hours of melting), and the air conducts like well-mixed air near a surface
+  (0.25 W/(m K), a natural-convection coefficient of about 12 W/(m^2 K) at this
+  spacing) and holds heat like a large room (1e6 J/(kg K)). Thin parts melt first.
+  The ice stays in place while it melts (rigid-body motion comes later).
+domain:
+  lo: [-0.45, -0.2, 0.0]
+  hi: [0.45, 0.2, 0.56]
+  wall_temperature: 30.0
+spacing: 0.02
+time:
+  duration: 6.0
+  fps: 30
+heat:
+  time_scale: 4000.0
+air:
+  enabled: true
+  temperature: 30.0
+materials:
+  air:
+    density: 1.293
+    viscosity: 1.7e-5
+    conductivity: 0.25
+    heat_capacity: 1.0e6
+objects:
+  - name: dinosaur
+    kind: ice
+    mesh: meshes/dinosaur.obj
+    position: [0.0, 0.0, 0.1]
+    temperature: -5.0
+  - name: hind_support
+    kind: solid
+    primitive: {type: box, size: [0.16, 0.2, 0.1]}
+    position: [-0.02, 0.0, 0.05]
+    temperature: 0.0
+    fixed_temperature: true
+  - name: front_support
+    kind: solid
+    primitive: {type: box, size: [0.1, 0.18, 0.18]}
+    position: [0.22, 0.0, 0.09]
+    temperature: 0.0
+    fixed_temperature: true
+emitters:
+  - name: heater
+    region: {type: box, lo: [0.34, -0.08, 0.12], hi: [0.42, 0.08, 0.3]}
+    temperature: 70.0
+    velocity: [-0.8, 0.0, 0.1]
+    relax_time: 0.05
+output:
+  export: [npz]
