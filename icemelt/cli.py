@@ -24,7 +24,12 @@ from icemelt.scene import SceneError, load_scene, resolved_yaml
 log = logging.getLogger(__name__)
 
 EXIT_OK, EXIT_IO, EXIT_USAGE, EXIT_BLOWUP, EXIT_INTERRUPT = 0, 1, 2, 3, 130
-EXPORT_FORMATS = ("npz", "ply")
+#: --export names: particle files (npz, ply = particle PLY point cloud) and surface
+#: meshes per kind (mesh-ply, obj); see docs/cli.md.
+PARTICLE_FORMATS = ("npz", "ply")
+MESH_EXPORTS = ("mesh-ply", "obj")
+EXPORT_FORMATS = PARTICLE_FORMATS + MESH_EXPORTS
+RENDER_CHOICES = ("path", "raster", "none")
 MAX_FRAMES = 1_000_000  # as scene.time.frames allows
 _CPU_ARCHES = ("x64", "arm64")
 _GPU_ARCHES = ("cuda", "vulkan", "metal", "opengl", "gles", "dx11", "dx12", "amdgpu")
@@ -32,7 +37,7 @@ _GPU_ARCHES = ("cuda", "vulkan", "metal", "opengl", "gles", "dx11", "dx12", "amd
 
 def default_scene() -> Path:
     """The shipped default scene, in the ``scenes/`` folder of the source tree."""
-    return Path(__file__).resolve().parents[1] / "scenes" / "dam_break.yaml"
+    return Path(__file__).resolve().parents[1] / "scenes" / "dinosaur.yaml"
 
 
 class UsageError(Exception):
@@ -86,8 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", metavar="DIR", help="parent folder of the run folder "
                      "(default: the scene's output.dir)")
     run.add_argument("--export", type=_export, metavar="FMT[,FMT]",
-                     help="particle files per frame: npz, ply or npz,ply "
-                          "(default: the scene's output.export)")
+                     help="files per frame: npz, ply (particles), mesh-ply, obj (surface "
+                          "meshes per kind), comma-separated (default: the scene's output.export)")
+    run.add_argument("--render", choices=RENDER_CHOICES, default=None,
+                     help="pictures per frame into frames/NNNNN.png and video.mp4: path "
+                          "(path tracer), raster (GGUI preview) or none (default: the "
+                          "scene's render.mode, none unless set)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
 
@@ -96,6 +105,20 @@ def build_parser() -> argparse.ArgumentParser:
                            description="Load and voxelize SCENE without simulating it.")
     check.add_argument("scene", metavar="SCENE", help="scene YAML file")
     check.set_defaults(func=cmd_check)
+
+    render = sub.add_parser("render", parents=[common],
+                            help="render a finished run again, without simulating",
+                            description="Render RUN_DIR/particles/NNNNN.npz into "
+                            "RUN_DIR/frames/NNNNN.png (and video.mp4) with RUN_DIR/scene.yaml.")
+    render.add_argument("run_dir", metavar="RUN_DIR", help="run folder written by icemelt run")
+    render.add_argument("--spp", type=_frames, metavar="N",
+                        help="samples per pixel (default: the scene's render.spp)")
+    render.add_argument("--resolution", type=_frames, nargs=2, metavar=("W", "H"),
+                        help="picture size in pixels (default: the scene's render.resolution)")
+    render.add_argument("--mode", choices=("path", "raster"), default=None,
+                        help="path (path tracer) or raster (GGUI preview) (default: the "
+                             "run's render.mode, path when that is none)")
+    render.set_defaults(func=cmd_render)
 
     bench = sub.add_parser("bench", parents=[common], help="print throughput figures",
                            description="Time the full solver step on dam-break tanks of "
@@ -124,9 +147,9 @@ def _start_taichi(arch: str) -> runtime.RuntimeInfo:
 
 
 def _with_overrides(loaded, frames: Optional[int], out: Optional[str],
-                    export: Optional[List[str]]):
-    """``loaded`` with the command line's --frames/--out/--export written into the scene,
-    so scene.yaml records what was run."""
+                    export: Optional[List[str]], render: Optional[str] = None):
+    """``loaded`` with the command line's --frames/--out/--export/--render written into
+    the scene, so scene.yaml records what was run."""
     scene = loaded.scene
     time_cfg = scene.time if frames is None else scene.time.model_copy(update={"frames": frames})
     upd = {}
@@ -135,7 +158,8 @@ def _with_overrides(loaded, frames: Optional[int], out: Optional[str],
     if export is not None:
         upd["export"] = list(export)
     output = scene.output.model_copy(update=upd) if upd else scene.output
-    scene = scene.model_copy(update={"time": time_cfg, "output": output})
+    render_cfg = scene.render if render is None else scene.render.model_copy(update={"mode": render})
+    scene = scene.model_copy(update={"time": time_cfg, "output": output, "render": render_cfg})
     return dataclasses.replace(loaded, scene=scene)
 
 
@@ -198,21 +222,29 @@ def cmd_bench(args) -> int:
 def cmd_run(args) -> int:
     from tqdm import tqdm
 
+    from icemelt.render import FrameOutputs, remove_stale_outputs
     from icemelt.solver import Simulation, SimulationBlowUp, plan
 
     loaded = _load(args.scene)
-    loaded = _with_overrides(loaded, args.frames, args.out, args.export)
+    loaded = _with_overrides(loaded, args.frames, args.out, args.export, args.render)
     scene = loaded.scene
     run_dir = RunDir.for_scene(scene.output.dir, loaded.name)
     info = _start_taichi(args.arch)
     sim = Simulation(loaded, plan(loaded))
+    outputs = FrameOutputs(loaded, run_dir.root, render=scene.render.mode,
+                           mesh_formats=[f for f in loaded.scene.output.export if f in MESH_EXPORTS])
     run_dir.create()
+    remove_stale_outputs(run_dir.root)
     run_dir.write_scene(resolved_yaml(loaded))
-    n_frames, every, formats = scene.time.n_frames, scene.output.every, scene.output.export
+    n_frames, every = scene.time.n_frames, scene.output.every
+    formats = [f for f in scene.output.export if f in PARTICLE_FORMATS]
     log.info("running %s on %s: %d frames, %d particles -> %s", loaded.name, info.arch,
              n_frames, sim.n, run_dir.root)
 
-    last = 0 if run_dir.write_particles(0, sim.particles.to_numpy(), sim.time, formats) else None
+    arrays = sim.particles.to_numpy()
+    last = 0 if run_dir.write_particles(0, arrays, sim.time, formats) else None
+    if outputs.active:
+        outputs.write(0, arrays)
     logged = 0
     sim.timers.reset()
     bar = tqdm(total=n_frames, desc=loaded.name, unit="frame", file=sys.stderr,
@@ -227,9 +259,12 @@ def cmd_run(args) -> int:
                 diag = sim.diagnostics()
                 stages = sim.timers.reset()
                 t_out = time.perf_counter()
-                if formats and sim.frame % every == 0:
-                    run_dir.write_particles(sim.frame, sim.particles.to_numpy(), sim.time, formats)
-                    last = sim.frame
+                if (formats or outputs.active) and sim.frame % every == 0:
+                    arrays = sim.particles.to_numpy()
+                    if formats:
+                        run_dir.write_particles(sim.frame, arrays, sim.time, formats)
+                        last = sim.frame
+                    outputs.write(sim.frame, arrays)  # frames/NNNNN.png, meshes/
                 now = time.perf_counter()
                 stages["output"] = now - t_out
                 frame_log.write(frame_record(
@@ -251,6 +286,7 @@ def cmd_run(args) -> int:
               file=sys.stderr)
         return EXIT_INTERRUPT
     bar.close()
+    outputs.finish(scene.time.fps / every)  # video.mp4 when more than one picture
     wall = time.perf_counter() - t_start
     n_moving = sim.built.counts["water"] + sim.built.counts["air"]
     steps = sim.steps - steps0
@@ -259,6 +295,21 @@ def cmd_run(args) -> int:
           f"{wall:.2f} s wall, {n_moving * steps / max(wall, 1e-9):.3g} particle-steps/s "
           f"({n_moving} moving particles)")
     print(f"output: {run_dir.root}")
+    return EXIT_OK
+
+
+def cmd_render(args) -> int:
+    from icemelt.render import rerender_run
+    from icemelt.render.frames import load_run
+
+    load_run(args.run_dir)  # a bad RUN_DIR fails before Taichi starts
+    _start_taichi(args.arch)
+    t0 = time.perf_counter()
+    res = rerender_run(args.run_dir, mode=args.mode, spp=args.spp, resolution=args.resolution)
+    n = len(res.frames)
+    print(f"icemelt: rendered {n} frame{'s' if n != 1 else ''} ({res.mode}) in "
+          f"{time.perf_counter() - t0:.2f} s")
+    print(f"output: {Path(args.run_dir) / 'frames'}" + (f", {res.video}" if res.video else ""))
     return EXIT_OK
 
 
@@ -284,8 +335,10 @@ def _logging(verbose: bool):
 def _user_errors() -> tuple:
     """Exceptions that mean bad input: one line on stderr, exit 2, no traceback."""
     from icemelt.geometry.meshio import MeshError
+    from icemelt.render import RenderError
 
-    return (UsageError, SceneError, MeshError, runtime.BackendUnavailable, RunDirError)
+    return (UsageError, SceneError, MeshError, runtime.BackendUnavailable, RunDirError,
+            RenderError)
 
 
 def _fail(err, code: int = EXIT_USAGE) -> int:

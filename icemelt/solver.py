@@ -22,7 +22,8 @@ import taichi as ti
 
 from icemelt import runtime
 from icemelt.neighbors import NeighborGrid
-from icemelt.scene.build import (BuiltScene, build_particles, memory_estimate_bytes,
+from icemelt.scene.build import (BuiltScene, available_memory_bytes, build_particles,
+                                 memory_estimate_bytes, particle_upper_bound,
                                  sound_speed_default)
 from icemelt.sph.kernels import lattice_kernel_sum
 from icemelt.sph.viscosity import effective_viscosity
@@ -78,6 +79,7 @@ def plan(loaded) -> Plan:
     s = float(scene.spacing)
     h = s * float(scene.sph.smoothing_ratio)
     wall_layers = int(math.ceil(h / s - 1e-9))
+    check_memory(loaded, wall_layers, h)
     built = build_particles(loaded, s ** 3, wall_layers)
     lat = built.lattice
     c0 = float(scene.sph.sound_speed or sound_speed_default(scene, built))
@@ -114,6 +116,29 @@ def plan(loaded) -> Plan:
     return Plan(built=built, params=params, thermal=thermal, wall_layers=wall_layers,
                 dt0=limits.dt, alpha_heat=alpha_heat,
                 memory_bytes=memory_estimate_bytes(built.n, cells), grid_cells=cells)
+
+
+def check_memory(loaded, wall_layers: int, h: float) -> int:
+    """Refuse, before allocating anything, a scene that will not fit in memory.
+
+    Returns the estimated bytes; raises SceneError (one line, naming the file) when the
+    estimate exceeds 90% of the memory the system has available.
+    """
+    from icemelt.scene.load import SceneError
+
+    scene = loaded.scene
+    n = particle_upper_bound(loaded, wall_layers)
+    ext = np.asarray(scene.domain.hi) - np.asarray(scene.domain.lo) + 2 * wall_layers * scene.spacing
+    cells = int(np.prod(np.ceil(ext / (h / CELLS_PER_H)) + 2))
+    # device fields, plus the host-side set-up arrays (about 100 bytes per particle)
+    need = memory_estimate_bytes(n, cells) + 100 * n
+    have = available_memory_bytes()
+    if have and need > 0.9 * have:
+        raise SceneError(str(loaded.path), "spacing",
+                         f"the scene needs about {need / 2**30:.1f} GiB ({n} particles at spacing "
+                         f"{scene.spacing:g} m) but only {have / 2**30:.1f} GiB is available; "
+                         f"use a larger spacing or a smaller domain")
+    return need
 
 
 @dataclass

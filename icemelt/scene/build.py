@@ -77,12 +77,39 @@ def make_lattice(scene, wall_layers: int) -> Lattice:
     return Lattice(origin=lo, spacing=s, dims=dims, wall_layers=int(wall_layers))
 
 
-def estimate_counts(scene, wall_layers: int) -> Dict[str, int]:
-    """Cheap upper bounds of particle counts, before any voxelization (for the memory guard)."""
+def particle_upper_bound(loaded, wall_layers: int) -> int:
+    """Most particles the scene can have, from bounding boxes only (no voxelization):
+    walls exactly, the whole interior with air, else the objects' bounding boxes and the
+    water blocks (each clipped to the domain)."""
+    scene = loaded.scene
     lat = make_lattice(scene, wall_layers)
     interior = int(np.prod(lat.dims))
-    outer = int(np.prod(lat.dims + 2 * wall_layers))
-    return {"interior_cells": interior, "wall": outer - interior}
+    walls = int(np.prod(lat.dims + 2 * wall_layers)) - interior
+    if scene.air.enabled:
+        return interior + walls
+    total = 0
+    boxes = [(wb.lo, wb.hi) for wb in scene.water_blocks]
+    mesh_paths = loaded.mesh_paths()
+    for o, path in zip(scene.objects, mesh_paths):
+        boxes.append(tuple(object_mesh(o, path).bounds))
+    lo_d = lat.origin
+    hi_d = lat.inner_hi
+    for lo, hi in boxes:
+        ext = np.clip(np.minimum(hi, hi_d) - np.maximum(lo, lo_d), 0.0, None)
+        total += int(np.prod(np.ceil(ext / lat.spacing) + 1))
+    return min(total, interior) + walls
+
+
+def available_memory_bytes() -> int:
+    """Memory the system can still give (MemAvailable), or 0 when unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0
 
 
 def wall_indices(lat: Lattice) -> np.ndarray:

@@ -197,14 +197,14 @@ class WaterBlock(Strict):
         return self
 
 
-ExportFormat = Literal["npz", "ply"]
+ExportFormat = Literal["npz", "ply", "mesh-ply", "obj"]
 
 
 class Output(Strict):
     """What a run writes (relative paths are taken from the working directory)."""
 
     dir: str = Field("out", description="parent folder of the run folder out/<scene name>/")
-    export: List[ExportFormat] = Field(default_factory=lambda: ["npz"], description="particle files per frame: npz, ply")
+    export: List[ExportFormat] = Field(default_factory=lambda: ["npz"], description="files per frame: npz, ply (particles); mesh-ply, obj (surfaces per kind, see surface)")
     every: Annotated[int, Field(ge=1)] = Field(1, description="write particle files every N frames (-)")
 
 

@@ -134,7 +134,7 @@ def test_bad_input_is_one_line_exit_2(tmp_path, capsys, case):
 
 
 def test_missing_default_scene(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(cli, "default_scene", lambda: tmp_path / "scenes" / "dam_break.yaml")
+    monkeypatch.setattr(cli, "default_scene", lambda: tmp_path / "scenes" / "dinosaur.yaml")
     assert cli.main(["run", "--frames", "1"]) == 2
     assert "default scene" in _one_error_line(capsys)
 
@@ -146,7 +146,8 @@ def test_default_scene_is_used(tmp_path, monkeypatch, capsys):
 
 
 def test_shipped_default_scene_location():
-    assert cli.default_scene() == ROOT / "scenes" / "dam_break.yaml"
+    assert cli.default_scene() == ROOT / "scenes" / "dinosaur.yaml"
+    assert cli.default_scene().is_file()
 
 
 def test_check_prints_plan_counts(tmp_path, capsys, monkeypatch):

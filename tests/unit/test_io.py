@@ -23,6 +23,8 @@ def _arrays(n=7, walls=3, seed=0):
         "obj": np.r_[rng.integers(0, 2, n), np.full(walls, -1)].astype(np.int32),
         "rho": rng.random(total, dtype=np.float32) * 1000,
         "p": rng.random(total, dtype=np.float32),
+        "T": rng.random(total, dtype=np.float32) * 30,
+        "h": rng.random(total, dtype=np.float32) * 4e5,
     }
 
 

@@ -1,0 +1,366 @@
+"""Pictures and meshes of a run: frame PNGs, ``video.mp4``, per-kind surface meshes.
+
+Files, in the run folder (DESIGN.md section 1)::
+
+    frames/00000.png        one picture per output frame (8-bit sRGB PNG)
+    video.mp4               the frames at scene.time.fps / output.every, H.264 (imageio-ffmpeg),
+                            written when there is more than one frame
+    meshes/ice_00000.ply    marching-cubes surfaces per kind (ice, water) and frame,
+    meshes/water_00000.obj  as PLY (``mesh-ply``) or Wavefront OBJ (``obj``)
+
+:class:`FrameOutputs` is the per-frame hook of ``icemelt run``;
+:func:`rerender_run` renders a finished run again from ``particles/NNNNN.npz`` and
+its ``scene.yaml``. Both need a running Taichi (:mod:`icemelt.runtime`).
+"""
+import logging
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+FRAMES_DIR = "frames"
+MESHES_DIR = "meshes"
+VIDEO_FILE = "video.mp4"
+#: Values of ``--render`` / ``render.mode``.
+RENDER_MODES = ("path", "raster", "none")
+#: Mesh export names and the file suffix each writes.
+MESH_FORMATS = {"mesh-ply": "ply", "obj": "obj"}
+#: Kinds that get a surface mesh per frame.
+SURFACE_KINDS = ("ice", "water")
+_FRAME_PNG = re.compile(r"^\d{5,}\.png$")
+_MESH_FILE = re.compile(r"^(ice|water)_\d{5,}\.(ply|obj)$")
+_NPZ = re.compile(r"^(\d{5,})\.npz$")
+
+
+class RenderError(ValueError):
+    """Pictures or meshes cannot be made as asked (message is one line)."""
+
+
+# ------------------------------------------------------------------------ files
+
+
+def frame_png(run_root, frame: int) -> Path:
+    return Path(run_root) / FRAMES_DIR / f"{int(frame):05d}.png"
+
+
+def write_png(path, rgb8: np.ndarray) -> Path:
+    """Write an (h, w, 3) uint8 picture as PNG, through a temporary file and a rename."""
+    import imageio.v3 as iio
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
+    try:
+        iio.imwrite(tmp, np.ascontiguousarray(rgb8, dtype=np.uint8))
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_video(pngs: Sequence[Path], path, fps: float) -> Path:
+    """Encode the PNG files ``pngs`` (in order, same size) as H.264 MP4 at ``fps`` (1/s).
+
+    Odd widths or heights are padded by one black pixel (yuv420p needs even sizes).
+    """
+    import imageio.v2 as iio2
+    import imageio.v3 as iio
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.mp4")
+    try:
+        writer = iio2.get_writer(str(tmp), format="FFMPEG", fps=float(fps), codec="libx264",
+                                 pixelformat="yuv420p", macro_block_size=1,
+                                 ffmpeg_log_level="error")
+        try:
+            for p in pngs:
+                img = np.asarray(iio.imread(p))[..., :3]
+                h, w = img.shape[:2]
+                if h % 2 or w % 2:
+                    img = np.pad(img, ((0, h % 2), (0, w % 2), (0, 0)))
+                writer.append_data(img)
+        finally:
+            writer.close()
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def remove_stale_outputs(run_root) -> int:
+    """Delete frames/NNNNN.png, video.mp4 and meshes/<kind>_NNNNN.* of an earlier run;
+    returns how many files went. Other files are left alone."""
+    root = Path(run_root)
+    gone = 0
+    for folder, pattern in ((root / FRAMES_DIR, _FRAME_PNG), (root / MESHES_DIR, _MESH_FILE)):
+        if folder.is_dir():
+            for p in folder.iterdir():
+                if pattern.match(p.name) and p.is_file():
+                    p.unlink()
+                    gone += 1
+    video = root / VIDEO_FILE
+    if video.is_file():
+        video.unlink()
+        gone += 1
+    if gone:
+        log.info("removed %d picture/mesh files of an earlier run in %s", gone, root)
+    return gone
+
+
+# ---------------------------------------------------------------- scene helpers
+
+
+def _surfaces_api():
+    try:
+        from icemelt.surface import surfaces_by_kind
+    except ImportError as err:
+        raise RenderError("path-traced frames and mesh export need icemelt.surface "
+                          f"(marching cubes), which cannot be imported: {err}") from None
+    return surfaces_by_kind
+
+
+def _mesh_io():
+    try:
+        from icemelt.io.meshes import mesh_path, write_mesh
+    except ImportError as err:
+        raise RenderError(f"mesh export needs icemelt.io.meshes, which cannot be imported: {err}") from None
+    return mesh_path, write_mesh
+
+
+def domain_bounds(scene) -> Tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of the scene's domain box (m)."""
+    return np.asarray(scene.domain.lo, np.float64), np.asarray(scene.domain.hi, np.float64)
+
+
+def static_meshes(loaded) -> List[Tuple[object, str]]:
+    """(trimesh.Trimesh, "solid") for every solid object of the scene, in world
+    coordinates (solids do not move, so they are built once per run)."""
+    from icemelt.scene.build import object_mesh
+
+    out = []
+    for obj, path in zip(loaded.scene.objects, loaded.mesh_paths()):
+        if obj.kind == "solid":
+            out.append((object_mesh(obj, path), "solid"))
+    return out
+
+
+def with_overrides(render, spp: Optional[int] = None,
+                   resolution: Optional[Sequence[int]] = None):
+    """``scene.render`` with --spp / --resolution applied (validated)."""
+    upd = {}
+    if spp is not None:
+        upd["spp"] = int(spp)
+    if resolution is not None:
+        upd["resolution"] = tuple(int(v) for v in resolution)
+    if not upd:
+        return render
+    from pydantic import ValidationError
+
+    try:
+        return type(render).model_validate({**render.model_dump(), **upd})
+    except ValidationError as err:
+        e = err.errors()[0]
+        where = ".".join(str(p) for p in e["loc"])
+        raise RenderError(f"render.{where}: {e['msg']}") from None
+
+
+# ---------------------------------------------------------------------- frames
+
+
+class FrameRenderer:
+    """One frame's particles to one picture, ``mode`` path (surfaces, path tracer) or
+    raster (GGUI particles). Settings come from ``loaded.scene.render`` with
+    ``spp``/``resolution`` overriding it."""
+
+    def __init__(self, loaded, mode: str, *, spp: Optional[int] = None,
+                 resolution: Optional[Sequence[int]] = None):
+        if mode not in ("path", "raster"):
+            raise RenderError(f"unknown render mode {mode!r}; choose path or raster")
+        self.loaded = loaded
+        self.scene = loaded.scene
+        self.mode = mode
+        self.settings = with_overrides(self.scene.render, spp, resolution)
+        bounds = domain_bounds(self.scene)
+        self._surfaces_by_kind = None
+        if mode == "path":
+            from icemelt.render.pathtracer.integrator import PathTracer
+            from icemelt.render.pathtracer.sky import SkyError
+
+            self._surfaces_by_kind = _surfaces_api()
+            try:
+                self.tracer = PathTracer(self.settings, bounds=bounds, resolve=loaded.resolve)
+            except SkyError as err:
+                raise RenderError(str(err)) from None
+            self._static = static_meshes(loaded)
+            self.last_build = None
+        else:
+            from icemelt.render.raster import Rasterizer
+
+            r = self.settings.raster
+            radius = r.particle_radius if r.particle_radius is not None else 0.5 * self.scene.spacing
+            try:
+                self.raster = Rasterizer(self.settings.resolution, self.settings.camera, bounds,
+                                         radius, r.background)
+            except RuntimeError as err:  # Taichi's error when GGUI finds no Vulkan device
+                raise RenderError(f"raster preview needs a Vulkan device for GGUI "
+                                  f"(Mesa lavapipe on CPUs): {' '.join(str(err).split())}") from None
+
+    def surfaces(self, arrays) -> Dict[str, object]:
+        """Surface mesh per kind (ice, water) of one frame, as trimesh.Trimesh (m)."""
+        if self._surfaces_by_kind is None:
+            self._surfaces_by_kind = _surfaces_api()
+        return self._surfaces_by_kind(arrays, self.scene.spacing, self.scene.surface.grid_spacing,
+                                      kinds=SURFACE_KINDS)
+
+    def picture(self, arrays, surfaces: Optional[Dict[str, object]] = None) -> np.ndarray:
+        """(h, w, 3) uint8 sRGB picture of one frame; ``arrays`` as from
+        ``Particles.to_numpy()`` or a particles/NNNNN.npz file."""
+        if self.mode == "raster":
+            return self.raster.render(arrays["x"], arrays["kind"], arrays.get("obj"))
+        if surfaces is None:
+            surfaces = self.surfaces(arrays)
+        meshes = [(m, k) for k, m in surfaces.items()] + self._static
+        self.last_build = self.tracer.set_meshes(meshes)
+        hdr = self.tracer.render()
+        return self.tracer.to_srgb8(hdr)
+
+
+class FrameOutputs:
+    """The per-frame hook of ``icemelt run``: a picture per frame (``render`` path or
+    raster; none for no pictures) and surface meshes per kind in ``mesh_formats``
+    (``mesh-ply``, ``obj``). Checks up front that what is asked can be made, so a run
+    fails before simulating, not at its first frame."""
+
+    def __init__(self, loaded, run_root, *, render: str = "none",
+                 mesh_formats: Iterable[str] = (), spp: Optional[int] = None,
+                 resolution: Optional[Sequence[int]] = None):
+        if render not in RENDER_MODES:
+            raise RenderError(f"unknown render mode {render!r}; choose {', '.join(RENDER_MODES)}")
+        self.root = Path(run_root)
+        self.mesh_formats = list(dict.fromkeys(mesh_formats))
+        bad = [f for f in self.mesh_formats if f not in MESH_FORMATS]
+        if bad:
+            raise RenderError(f"unknown mesh format {bad[0]!r}; choose {', '.join(MESH_FORMATS)}")
+        self.loaded = loaded
+        self.renderer = None if render == "none" else FrameRenderer(
+            loaded, render, spp=spp, resolution=resolution)
+        if self.mesh_formats:
+            self._mesh_path, self._write_mesh = _mesh_io()
+            self._surfaces_by_kind = _surfaces_api()
+        self.pngs: List[Path] = []
+
+    @property
+    def active(self) -> bool:
+        return self.renderer is not None or bool(self.mesh_formats)
+
+    def _surfaces(self, arrays):
+        if self.renderer is not None and self.renderer.mode == "path":
+            return self.renderer.surfaces(arrays)
+        scene = self.loaded.scene
+        return self._surfaces_by_kind(arrays, scene.spacing, scene.surface.grid_spacing,
+                                      kinds=SURFACE_KINDS)
+
+    def write(self, frame: int, arrays) -> List[Path]:
+        """Write frame ``frame``'s meshes and picture; returns the files written."""
+        written: List[Path] = []
+        need_surfaces = self.mesh_formats or (self.renderer is not None and self.renderer.mode == "path")
+        surfaces = self._surfaces(arrays) if need_surfaces else None
+        for fmt in self.mesh_formats:
+            for kind, mesh in surfaces.items():
+                path = Path(self._mesh_path(self.root, kind, frame, MESH_FORMATS[fmt]))
+                path.parent.mkdir(parents=True, exist_ok=True)
+                self._write_mesh(path, mesh)
+                written.append(path)
+        if self.renderer is not None:
+            png = write_png(frame_png(self.root, frame), self.renderer.picture(arrays, surfaces))
+            self.pngs.append(png)
+            written.append(png)
+        return written
+
+    def finish(self, fps: float) -> Optional[Path]:
+        """Write video.mp4 from the frames when there are two or more; returns its path."""
+        if len(self.pngs) < 2:
+            return None
+        return write_video(self.pngs, self.root / VIDEO_FILE, fps)
+
+
+# ------------------------------------------------------------------ re-render
+
+
+@dataclass(frozen=True)
+class RerenderResult:
+    """What :func:`rerender_run` wrote: the PNGs, the video (or None), the mode."""
+
+    frames: Tuple[Path, ...]
+    video: Optional[Path]
+    mode: str
+
+
+def run_frames(run_root) -> List[Tuple[int, Path]]:
+    """(frame, particles/NNNNN.npz) of a run folder, in frame order."""
+    folder = Path(run_root) / "particles"
+    if not folder.is_dir():
+        return []
+    found = [(int(m.group(1)), p) for p in folder.iterdir() if (m := _NPZ.match(p.name))]
+    return sorted(found)
+
+
+def load_run(run_root):
+    """The run's LoadedScene and its (frame, npz path) list; raises RunDirError when
+    ``run_root`` is not a run folder (no scene.yaml, or no particles/NNNNN.npz)."""
+    from icemelt.io import RunDirError
+    from icemelt.scene import SceneError, load_scene
+
+    root = Path(run_root)
+    if not root.is_dir():
+        raise RunDirError(f"{str(root)!r} is not a run folder (no such folder)")
+    scene_file = root / "scene.yaml"
+    if not scene_file.is_file():
+        raise RunDirError(f"{str(root)!r} is not a run folder (no scene.yaml)")
+    frames = run_frames(root)
+    if not frames:
+        raise RunDirError(f"{str(root)!r} holds no particles/NNNNN.npz to render "
+                          "(run with --export npz)")
+    try:
+        loaded = load_scene(scene_file)
+    except SceneError as err:
+        raise RunDirError(f"{str(root)!r}: its scene.yaml is not valid: {err}") from None
+    return loaded, frames
+
+
+def _read_npz(path) -> Dict[str, np.ndarray]:
+    with np.load(path) as d:
+        return {k: np.asarray(d[k]) for k in ("x", "kind", "obj")}
+
+
+def rerender_run(run_root, *, mode: Optional[str] = None, spp: Optional[int] = None,
+                 resolution: Optional[Sequence[int]] = None) -> RerenderResult:
+    """Render every particles/NNNNN.npz of a finished run again into frames/NNNNN.png
+    (and video.mp4 when more than one), without simulating.
+
+    mode: path or raster (default: the run's render.mode, path when that is none).
+    """
+    loaded, frames = load_run(run_root)
+    scene = loaded.scene
+    if mode is None:
+        mode = scene.render.mode if scene.render.mode != "none" else "path"
+    renderer = FrameRenderer(loaded, mode, spp=spp, resolution=resolution)
+    root = Path(run_root)
+    (root / FRAMES_DIR).mkdir(parents=True, exist_ok=True)
+    pngs = []
+    for frame, npz in frames:
+        pngs.append(write_png(frame_png(root, frame), renderer.picture(_read_npz(npz))))
+        log.info("rendered frame %d (%s) -> %s", frame, mode, pngs[-1])
+    video = None
+    if len(pngs) > 1:
+        video = write_video(pngs, root / VIDEO_FILE, scene.time.fps / scene.output.every)
+    elif (root / VIDEO_FILE).is_file():
+        (root / VIDEO_FILE).unlink()
+    return RerenderResult(frames=tuple(pngs), video=video, mode=mode)

@@ -1,0 +1,360 @@
+"""Unidirectional path tracer with next-event estimation of the sun (Taichi kernel).
+
+One kernel launch adds ``n`` samples to every pixel of an accumulation buffer
+(progressive rendering: :meth:`PathTracer.add_samples` can be called again and
+the mean keeps converging). Per path vertex:
+
+* **miss**: add the sky radiance; add the sun's disc radiance when the direction is
+  inside it -- fully after the camera or a chain of dielectric bounces, with the
+  MIS weight (power heuristic) after a diffuse/glossy bounce, not at all after a
+  diffuse/glossy bounce followed by dielectric ones when shadow rays go through
+  dielectrics (that light is what those shadow rays already count);
+* **dielectric** (ice, water): Fresnel-weighted choice of reflection or refraction
+  (see :mod:`.materials`); a small stack of media (air at the bottom, three deep)
+  gives the IORs on both sides and the absorption between hits;
+* **opaque** (ground, solids): sample the sun cone (next-event estimation with a
+  shadow ray), then sample the BRDF for the next direction;
+* **Russian roulette** from the third bounce on, after diffuse/glossy bounces:
+  survive with probability q = min(max(throughput), 0.95) and divide by q
+  (unbiased); ``max_depth`` caps every path.
+
+Shadow rays ignore refraction: with ``render.transparent_shadows`` they pass
+straight through dielectrics, multiplied by the Fresnel transmittance 1 - F at
+each interface and Beer-Lambert absorption inside -- an approximation that lets
+the sun light the floor of a pool (exact caustics from a 0.5 degree sun would need
+far more samples). Otherwise dielectrics block the sun.
+
+Geometry lives in an :class:`~.bvh.LBVH` of every triangle of the frame plus an
+analytic ground plane z = height. Kernels take only ndarrays and scalars, so they
+compile once per process for any triangle count or resolution.
+"""
+import logging
+import math
+from typing import Iterable, Optional, Sequence, Tuple
+
+import numpy as np
+import taichi as ti
+
+from icemelt.render.pathtracer.bvh import INF, LBVH, BuildStats, closest_hit, smooth_corner_normals
+from icemelt.render.pathtracer.camera import camera_frame, primary_ray
+from icemelt.render.pathtracer.materials import (
+    MAT_AIR, MAT_GROUND, MATERIAL_OF_KIND, TYPE_DIELECTRIC, fresnel_dielectric, material_table,
+    opaque_eval, opaque_sample, reflect, refract)
+from icemelt.render.pathtracer.sampling import power_heuristic, rand, seed_state, uniform_cone
+from icemelt.render.pathtracer.sky import sky_image, sky_radiance
+from icemelt.render.pathtracer.tonemap import to_srgb8
+
+log = logging.getLogger(__name__)
+
+vec3 = ti.math.vec3
+ivec2 = ti.math.ivec2
+RR_START = 3
+RR_MAX_SURVIVAL = 0.95
+MAX_SHADOW_CROSSINGS = 8
+#: Samples per pixel per launch are chosen so one launch covers about this many paths.
+PATHS_PER_LAUNCH = 1 << 19
+
+
+@ti.func
+def _hit_scene(tri: ti.template(), tri_mat: ti.template(), child: ti.template(),
+               box_lo: ti.template(), box_hi: ti.template(), n_tri: ti.i32,
+               ground_on: ti.i32, ground_z: ti.f32, o, d, t_max: ti.f32):
+    """Closest surface: (material, t, geometric normal, shading normal); material -1 on a miss."""
+    i, t, u, v = closest_hit(tri, child, box_lo, box_hi, n_tri, o, d, t_max)
+    mat = -1
+    ng = ti.Vector([0.0, 0.0, 1.0])
+    ns = ng
+    if i >= 0:
+        mat = tri_mat[i]
+        ng = (tri[i, 1] - tri[i, 0]).cross(tri[i, 2] - tri[i, 0]).normalized()
+        ns = ((1.0 - u - v) * tri[i, 3] + u * tri[i, 4] + v * tri[i, 5]).normalized()
+    if ground_on != 0 and d.z != 0.0:
+        tg = (ground_z - o.z) / d.z
+        if 0.0 < tg < t:
+            t = tg
+            mat = MAT_GROUND
+            ng = ti.Vector([0.0, 0.0, 1.0])
+            ns = ng
+    return mat, t, ng, ns
+
+
+@ti.func
+def _exp_vec(v):
+    return ti.Vector([ti.exp(v.x), ti.exp(v.y), ti.exp(v.z)])
+
+
+@ti.kernel
+def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
+           tri: ti.types.ndarray(dtype=vec3, ndim=2),
+           tri_mat: ti.types.ndarray(dtype=ti.i32, ndim=1),
+           child: ti.types.ndarray(dtype=ivec2, ndim=1),
+           box_lo: ti.types.ndarray(dtype=vec3, ndim=1),
+           box_hi: ti.types.ndarray(dtype=vec3, ndim=1), n_tri: ti.i32,
+           mats: ti.types.ndarray(dtype=vec3, ndim=2),
+           sky: ti.types.ndarray(dtype=vec3, ndim=2), sky_rot: ti.f32,
+           eye: vec3, basis: ti.math.mat3, film: ti.math.vec4,
+           sun: ti.math.vec4, sun_radiance: vec3, ground: ti.math.vec2,
+           max_depth: ti.i32, first_sample: ti.i32, n_samples: ti.i32, seed: ti.i32,
+           eps: ti.f32, transparent_shadows: ti.i32):
+    height = accum.shape[0]
+    width = accum.shape[1]
+    sun_dir = ti.Vector([sun.x, sun.y, sun.z])
+    sun_one_minus_cos = sun.w
+    sun_on = sun_radiance.max() > 0.0
+    sun_pdf = 1.0 / (2.0 * math.pi * sun_one_minus_cos)
+    sun_cos = 1.0 - sun_one_minus_cos
+    ground_on = 1 if ground.x > 0.0 else 0
+    ground_z = ground.y
+    for y, x in ti.ndrange(height, width):
+        total = ti.Vector([0.0, 0.0, 0.0])
+        for s in range(n_samples):
+            state = seed_state(y * width + x, first_sample + s, seed)
+            state, jx = rand(state)
+            state, jy = rand(state)
+            state, l1 = rand(state)
+            state, l2 = rand(state)
+            o, d = primary_ray(eye, basis, film, (x + jx) / width, (y + jy) / height, l1, l2)
+            radiance = ti.Vector([0.0, 0.0, 0.0])
+            beta = ti.Vector([1.0, 1.0, 1.0])
+            sun_state = 0  # 0 count fully, 1 count with MIS weight, 2 do not count
+            prev_pdf = 0.0
+            m_top = MAT_AIR  # media stack, top = the medium the ray travels in
+            m_mid = MAT_AIR
+            m_low = MAT_AIR
+            depth = 0
+            while depth < max_depth:
+                mat, t, ng, ns = _hit_scene(tri, tri_mat, child, box_lo, box_hi, n_tri,
+                                            ground_on, ground_z, o, d, INF)
+                if mat < 0:
+                    radiance += beta * sky_radiance(sky, d, sky_rot)
+                    if sun_on and d.dot(sun_dir) >= sun_cos:
+                        w = 1.0
+                        if sun_state == 1:
+                            w = power_heuristic(prev_pdf, sun_pdf)
+                        elif sun_state == 2:
+                            w = 0.0
+                        radiance += beta * sun_radiance * w
+                    break
+                beta *= _exp_vec(-mats[m_top, 2] * t)
+                p = o + t * d
+                front = d.dot(ng) < 0.0
+                ngf = ng if front else -ng
+                nsf = ns if front else -ns
+                if nsf.dot(d) >= 0.0:
+                    nsf = ngf  # shading normal turned away from the viewer
+                props = mats[mat, 3]
+                if ti.cast(props.x, ti.i32) == TYPE_DIELECTRIC:
+                    eta_i = 1.0
+                    eta_t = 1.0
+                    if front:
+                        eta_i = mats[m_top, 3].z
+                        eta_t = props.z
+                    else:
+                        eta_i = props.z
+                        eta_t = mats[m_mid, 3].z if m_top == mat else mats[m_top, 3].z
+                    cos_i = -d.dot(nsf)
+                    f, cos_t = fresnel_dielectric(cos_i, eta_i, eta_t)
+                    state, u = rand(state)
+                    if u < f:
+                        d = reflect(d, nsf)
+                        o = p + ngf * eps
+                    else:
+                        d = refract(d, nsf, eta_i / eta_t, cos_i, cos_t)
+                        o = p - ngf * eps
+                        if front:
+                            m_low = m_mid
+                            m_mid = m_top
+                            m_top = mat
+                        elif m_top == mat:
+                            m_top = m_mid
+                            m_mid = m_low
+                            m_low = MAT_AIR
+                    if sun_state != 0 and transparent_shadows != 0:
+                        sun_state = 2
+                else:
+                    kd = mats[mat, 0]
+                    ks = mats[mat, 1]
+                    rough = props.y
+                    wo = -d
+                    o = p + ngf * eps
+                    if sun_on:
+                        state, a = rand(state)
+                        state, b = rand(state)
+                        wl = uniform_cone(a, b, sun_dir, sun_one_minus_cos)
+                        if wl.dot(ngf) > 0.0:
+                            f_cos, pdf_b = opaque_eval(kd, ks, rough, nsf, wo, wl)
+                            if f_cos.max() > 0.0:
+                                tr, through = _shadow(tri, tri_mat, child, box_lo, box_hi, n_tri,
+                                                      ground_on, ground_z, mats, o, wl, m_top,
+                                                      eps, transparent_shadows)
+                                w = 1.0 if through != 0 else power_heuristic(sun_pdf, pdf_b)
+                                radiance += beta * f_cos * tr * sun_radiance * (w / sun_pdf)
+                    state, u0 = rand(state)
+                    state, u1 = rand(state)
+                    state, u2 = rand(state)
+                    wi, weight, pdf = opaque_sample(kd, ks, rough, nsf, wo, u0, u1, u2)
+                    # A direction below the geometric surface (possible with shading
+                    # normals) is kept: it hits the surface again, which keeps energy.
+                    if weight.max() <= 0.0:
+                        break
+                    beta *= weight
+                    d = wi
+                    prev_pdf = pdf
+                    sun_state = 1
+                depth += 1
+                # Roulette only after diffuse/glossy bounces: a dielectric bounce keeps the
+                # path weight, so ending paths there would only add noise.
+                if depth >= RR_START and sun_state == 1:
+                    q = ti.min(beta.max(), RR_MAX_SURVIVAL)
+                    state, u = rand(state)
+                    if u >= q:
+                        break
+                    beta /= q
+            total += radiance
+        accum[y, x] += total
+
+
+@ti.func
+def _shadow(tri: ti.template(), tri_mat: ti.template(), child: ti.template(),
+            box_lo: ti.template(), box_hi: ti.template(), n_tri: ti.i32, ground_on: ti.i32,
+            ground_z: ti.f32, mats: ti.template(), o, d, medium: ti.i32, eps: ti.f32,
+            transparent: ti.i32):
+    """Transmittance towards the sun along o + t d: (vec3, 1 if it crossed a dielectric)."""
+    tr = ti.Vector([1.0, 1.0, 1.0])
+    through = 0
+    cur = medium
+    k = 0
+    while k <= MAX_SHADOW_CROSSINGS:
+        mat, t, ng, _ns = _hit_scene(tri, tri_mat, child, box_lo, box_hi, n_tri,
+                                     ground_on, ground_z, o, d, INF)
+        if mat < 0:
+            break
+        props = mats[mat, 3]
+        if transparent == 0 or ti.cast(props.x, ti.i32) != TYPE_DIELECTRIC \
+                or k == MAX_SHADOW_CROSSINGS:
+            tr = ti.Vector([0.0, 0.0, 0.0])
+            break
+        tr *= _exp_vec(-mats[cur, 2] * t)
+        cos_i = ti.abs(d.dot(ng))
+        front = d.dot(ng) < 0.0
+        f = 0.0
+        if front:
+            f, _c = fresnel_dielectric(cos_i, mats[cur, 3].z, props.z)
+            cur = mat
+        else:
+            f, _c = fresnel_dielectric(cos_i, props.z, 1.0)
+            cur = MAT_AIR
+        tr *= 1.0 - f
+        through = 1
+        ngf = ng if front else -ng
+        o = o + t * d - ngf * eps
+        k += 1
+    return tr, through
+
+
+class PathTracer:
+    """Frames of one scene: materials, lights and camera fixed, geometry per frame.
+
+    ``render`` is the scene's :class:`~icemelt.scene.render_schema.Render`; ``bounds``
+    the (lo, hi) box (m) used for the default camera, the default ground height
+    (lo z) and the ray offset; ``resolve`` maps the sky image path of the scene to a
+    file. Needs a running Taichi (``icemelt.runtime``).
+    """
+
+    def __init__(self, render, bounds: Optional[Tuple[Sequence[float], Sequence[float]]] = None,
+                 resolve=None, resolution: Optional[Sequence[int]] = None):
+        self.settings = render
+        lo, hi = bounds if bounds is not None else ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+        self.lo = np.asarray(lo, np.float64)
+        self.hi = np.asarray(hi, np.float64)
+        self.resolution = tuple(int(v) for v in (resolution or render.resolution))
+        w, h = self.resolution
+        self.camera = camera_frame(render.camera, self.resolution, self.lo, self.hi)
+        self.bvh = LBVH()
+        self._mats = ti.ndarray(vec3, material_table(render).shape[:2])
+        self._mats.from_numpy(material_table(render))
+        img = sky_image(render.sky, resolve)
+        self._sky = ti.ndarray(vec3, img.shape[:2])
+        self._sky.from_numpy(np.ascontiguousarray(img, np.float32))
+        self._accum = ti.ndarray(vec3, (h, w))
+        self.samples = 0
+        extent = float(np.max(self.hi - self.lo))
+        self.eps = 2e-5 * max(extent, 1e-3)
+        g = render.ground
+        self.ground_z = float(self.lo[2] if g.height is None else g.height)
+        self._ground = ti.math.vec2(1.0 if g.enabled else 0.0, self.ground_z)
+        sun = render.sun
+        sd = np.asarray(sun.direction, np.float64)
+        sd /= np.linalg.norm(sd)
+        half = math.radians(sun.angular_size) / 2
+        one_minus_cos = 2.0 * math.sin(half / 2) ** 2  # 1 - cos(half), no cancellation
+        solid_angle = 2 * math.pi * one_minus_cos
+        self._sun = ti.math.vec4(*sd, one_minus_cos)
+        self._sun_radiance = vec3(*(np.asarray(sun.color) * sun.intensity / solid_angle))
+        self.set_meshes([])
+
+    # -- geometry ------------------------------------------------------------------
+    def set_meshes(self, meshes: Iterable[Tuple[object, str]]) -> BuildStats:
+        """Replace the geometry by ``meshes``: (trimesh.Trimesh, kind) pairs with kind
+        ``ice``, ``water`` or ``solid``; rebuilds the BVH and clears the samples."""
+        corners, normals, mats = [], [], []
+        for mesh, kind in meshes:
+            if kind not in MATERIAL_OF_KIND:
+                raise ValueError(f"unknown mesh kind {kind!r}; use one of {', '.join(MATERIAL_OF_KIND)}")
+            faces = np.asarray(mesh.faces, np.int64)
+            if len(faces) == 0:
+                continue
+            verts = np.asarray(mesh.vertices, np.float64)
+            corners.append(verts[faces].astype(np.float32))
+            normals.append(smooth_corner_normals(verts, faces, np.asarray(mesh.vertex_normals)))
+            mats.append(np.full(len(faces), MATERIAL_OF_KIND[kind], np.int32))
+        if corners:
+            stats = self.bvh.build(np.concatenate(corners), np.concatenate(normals),
+                                   np.concatenate(mats))
+        else:
+            stats = self.bvh.build(np.zeros((0, 3, 3), np.float32))
+        self.reset()
+        return stats
+
+    @property
+    def n_triangles(self) -> int:
+        return self.bvh.n
+
+    # -- sampling ------------------------------------------------------------------
+    def reset(self) -> None:
+        self._accum.fill(0.0)
+        self.samples = 0
+
+    def add_samples(self, spp: int) -> None:
+        """Add ``spp`` samples per pixel to the running mean."""
+        w, h = self.resolution
+        per_launch = max(1, PATHS_PER_LAUNCH // (w * h))
+        s = self.settings
+        eye, basis, film = self.camera.kernel_args()
+        b = self.bvh
+        left = int(spp)
+        while left > 0:
+            n = min(per_launch, left)
+            _trace(self._accum, b.tri, b.tri_mat, b.child, b.box_lo, b.box_hi, b.n,
+                   self._mats, self._sky, math.radians(s.sky.rotation), eye, basis, film,
+                   self._sun, self._sun_radiance, self._ground, int(s.max_depth),
+                   self.samples, n, int(s.seed), float(self.eps),
+                   1 if s.transparent_shadows else 0)
+            self.samples += n
+            left -= n
+
+    def radiance(self) -> np.ndarray:
+        """Mean radiance so far, (height, width, 3) float32 (ru), row 0 at the top."""
+        if self.samples == 0:
+            raise RuntimeError("no samples yet: call add_samples first")
+        return self._accum.to_numpy() / np.float32(self.samples)
+
+    def render(self, spp: Optional[int] = None) -> np.ndarray:
+        """Clear, trace ``spp`` (default ``settings.spp``) samples, return :meth:`radiance`."""
+        self.reset()
+        self.add_samples(self.settings.spp if spp is None else spp)
+        return self.radiance()
+
+    def to_srgb8(self, hdr: np.ndarray) -> np.ndarray:
+        """(h, w, 3) uint8 display pixels with the scene's tone curve and exposure."""
+        return to_srgb8(hdr, self.settings.tone_mapping, self.settings.exposure)

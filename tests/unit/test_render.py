@@ -1,0 +1,392 @@
+"""The path tracer checked against numbers: furnace tests, BVH vs brute force, tone
+curves, a reference picture, and the render commands of the CLI.
+
+Pictures are small (64 x 48 or 96 x 72 pixels); the sampler is a counter-based hash,
+so every picture is the same on every run.
+"""
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from icemelt import cli
+from icemelt.render.pathtracer import (
+    LBVH, PathTracer, aces, camera_frame, filmic, read_radiance_hdr, srgb_decode, srgb_encode,
+    to_srgb8, tone_map)
+from icemelt.scene import SceneError, scene_from_dict
+from icemelt.scene.render_schema import Camera, Render
+
+FURNACE = {
+    "resolution": [64, 48], "max_depth": 256,
+    "camera": {"position": [0.0, -3.0, 0.5], "look_at": [0.0, 0.0, 0.0]},
+    "sky": {"type": "uniform", "color": [1.0, 1.0, 1.0]}, "sun": {"intensity": 0.0},
+    "ground": {"enabled": False},
+    "materials": {"solid": {"diffuse": [1.0, 1.0, 1.0], "glossy": [0.0, 0.0, 0.0]},
+                  "ice": {"absorption": [0.0, 0.0, 0.0]}},
+}
+UNIT_BOX = ((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0))
+
+
+def _render(settings: dict, meshes, spp: int, bounds=UNIT_BOX) -> np.ndarray:
+    pt = PathTracer(Render.model_validate(settings), bounds=bounds)
+    pt.set_meshes(meshes)
+    return pt.render(spp)
+
+
+def _sphere(radius=1.0, subdivisions=3):
+    return trimesh.creation.icosphere(subdivisions, radius=radius)
+
+
+def _sphere_fraction(settings) -> float:
+    """Fraction of pixels whose primary ray hits the unit sphere (pinhole camera)."""
+    w, h = settings["resolution"]
+    cam = camera_frame(Camera.model_validate(settings["camera"]), (w, h))
+    ys, xs = np.mgrid[0:h, 0:w]
+    sx = (2 * (xs + 0.5) / w - 1) * cam.tan_half * cam.aspect
+    sy = (1 - 2 * (ys + 0.5) / h) * cam.tan_half
+    d = cam.forward + sx[..., None] * cam.right + sy[..., None] * cam.up
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    b = d @ cam.eye
+    disc = b * b - (cam.eye @ cam.eye - 1.0)
+    return float((disc > 0).mean())
+
+
+# ------------------------------------------------------------------- furnace
+
+
+def test_white_furnace_diffuse_sphere_vanishes():
+    assert _sphere_fraction(FURNACE) > 0.4  # the sphere really fills the picture
+    img = _render(FURNACE, [(_sphere(), "solid")], spp=64)
+    assert img.shape == (48, 64, 3)
+    assert np.abs(img - 1.0).max() < 0.02
+
+
+def test_white_furnace_with_white_ground_keeps_energy():
+    # A white floor touching the sphere: many bounces, ended by Russian roulette.
+    settings = dict(FURNACE, ground={"enabled": True, "height": -1.0, "albedo": [1, 1, 1],
+                                     "glossy": 0.0})
+    img = _render(settings, [(_sphere(), "solid")], spp=256)
+    dev = np.abs(img - 1.0).max(axis=-1)
+    assert abs(img.mean() - 1.0) < 0.005
+    assert np.percentile(dev, 99) < 0.04
+
+
+def test_dielectric_sphere_keeps_radiance():
+    img = _render(FURNACE, [(_sphere(), "ice")], spp=256)
+    assert abs(img.mean() - 1.0) < 0.005
+    assert np.abs(img - 1.0).max() < 0.03
+    assert img.max() <= 1.0 + 1e-5  # Fresnel choice keeps the weight: no path gains energy
+
+
+def test_absorbing_dielectric_follows_beer_lambert():
+    # Looking straight through a slab of thickness L (normal incidence): the radiance is
+    # T^2 exp(-sigma L) over the multiple internal reflections, T = 1 - F.
+    sigma, length, n = 4.0, 0.25, 1.31
+    slab = trimesh.creation.box((4.0, length, 4.0))
+    settings = dict(FURNACE, camera={"position": [0, -3, 0], "look_at": [0, 0, 0], "fov": 2.0},
+                    materials={"ice": {"ior": n, "absorption": [sigma, 0.0, 2 * sigma]}})
+    img = _render(settings, [(slab, "ice")], spp=256)
+    f = ((n - 1) / (n + 1)) ** 2
+
+    def expected(s):
+        a = math.exp(-s * length)
+        # sky behind (transmitted, with inner bounces) + sky in front (reflected paths)
+        trans = (1 - f) ** 2 * a / (1 - (f * a) ** 2)
+        refl = f + (1 - f) ** 2 * f * a * a / (1 - (f * a) ** 2)
+        return trans + refl
+
+    got = img.reshape(-1, 3).mean(axis=0)
+    assert got == pytest.approx([expected(sigma), 1.0, expected(2 * sigma)], rel=0.01)
+
+
+# ----------------------------------------------------------------------- BVH
+
+
+def _check_bvh(bvh: LBVH, corners, origins, dirs, min_hits: float):
+    bvh.build(corners)
+    ids, t = bvh.closest_hits(origins, dirs)
+    ref_ids, ref_t = bvh.closest_hits_brute(origins, dirs)
+    hit = ref_ids >= 0
+    assert hit.mean() >= min_hits
+    np.testing.assert_array_equal(ids, ref_ids)
+    np.testing.assert_allclose(t[hit], ref_t[hit], rtol=1e-5)
+    assert np.all(np.isinf(t[~hit]))
+    # The hit point lies on the triangle reported (float64 check, independent of Taichi).
+    tri = np.asarray(corners, np.float64)[ids[hit]]
+    p = origins[hit] + t[hit, None] * dirs[hit]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    assert np.abs(np.einsum("ij,ij->i", p - tri[:, 0], n)).max() < 1e-4
+
+
+def test_bvh_matches_brute_force_on_triangle_soup():
+    rng = np.random.default_rng(7)
+    centres = rng.random((3000, 1, 3))
+    corners = centres + 0.06 * rng.standard_normal((3000, 3, 3))
+    origins = rng.random((2000, 3)) * 1.6 - 0.3
+    dirs = rng.standard_normal((2000, 3))
+    _check_bvh(LBVH(capacity=16), corners, origins, dirs, min_hits=0.3)  # >= 600 hits
+
+
+def test_bvh_matches_brute_force_on_sphere_mesh():
+    rng = np.random.default_rng(3)
+    mesh = _sphere(0.5, 4)
+    o = rng.standard_normal((1500, 3))
+    o *= 1.5 / np.linalg.norm(o, axis=1, keepdims=True)
+    d = rng.uniform(-0.45, 0.45, (1500, 3)) - o
+    bvh = LBVH(capacity=4)
+    _check_bvh(bvh, mesh.triangles, o, d, min_hits=0.8)
+    # The same store shrinks and grows again: one triangle, then duplicates of one code.
+    _check_bvh(bvh, mesh.triangles[:1], o, d, min_hits=0.0)
+    _check_bvh(bvh, np.repeat(mesh.triangles[:1], 40, axis=0) + 1e-3 * rng.random((40, 3, 3)),
+               o, d, min_hits=0.0)
+    assert bvh.capacity >= len(mesh.faces)
+
+
+def test_bvh_tree_is_consistent():
+    rng = np.random.default_rng(11)
+    corners = rng.random((500, 3, 3))
+    bvh = LBVH()
+    stats = bvh.build(corners)
+    n = bvh.n
+    child = bvh.child.to_numpy()[:n - 1]
+    lo, hi = bvh.box_lo.to_numpy()[:2 * n - 1], bvh.box_hi.to_numpy()[:2 * n - 1]
+    # Every node but the root is the child of exactly one internal node.
+    counts = np.bincount(child.ravel(), minlength=2 * n - 1)
+    assert counts[0] == 0 and np.all(counts[1:] == 1)
+    # Parent boxes hold their children's boxes; the root box is the box of everything.
+    for k in (0, 1):
+        assert np.all(lo[child[:, k]] >= lo[:n - 1] - 1e-7)
+        assert np.all(hi[child[:, k]] <= hi[:n - 1] + 1e-7)
+    np.testing.assert_allclose(lo[0], corners.reshape(-1, 3).min(axis=0), atol=1e-6)
+    np.testing.assert_allclose(hi[0], corners.reshape(-1, 3).max(axis=0), atol=1e-6)
+    assert stats.n_triangles == 500 and stats.total_ms > 0
+    assert 9 <= bvh.depth < 64  # log2(500) <= levels < traversal stack size
+
+
+def test_kernels_compile_once_for_any_triangle_count_and_resolution():
+    from icemelt.render.pathtracer import bvh as bvh_mod, integrator
+
+    kernels = [integrator._trace, bvh_mod._morton_codes, bvh_mod._build_hierarchy,
+               bvh_mod._refit_level]
+    if not all(hasattr(getattr(k, "_primal", None), "compiled_kernels") for k in kernels):
+        pytest.skip("this Taichi version does not expose compiled_kernels")
+    for res, sub, kind in (((16, 12), 1, "ice"), ((20, 10), 4, "water"), ((8, 8), 2, "solid")):
+        pt = PathTracer(Render.model_validate({"resolution": list(res)}), bounds=UNIT_BOX)
+        pt.set_meshes([(_sphere(0.5, sub), kind)])
+        pt.render(2)
+    assert [len(k._primal.compiled_kernels) for k in kernels] == [1, 1, 1, 1]
+
+
+# --------------------------------------------------------------- tone mapping
+
+
+def test_tone_curves_black_monotonic_and_saturating():
+    x = np.concatenate([[0.0], np.logspace(-6, 4, 2000)])
+    for curve in (aces, filmic):
+        y = curve(x)
+        assert y[0] == 0.0
+        assert np.all(np.diff(y) >= 0)
+        assert np.all(np.diff(y[x < 5.0]) > 0)  # strictly increasing below saturation
+        assert y[-1] == pytest.approx(1.0, abs=1e-3)
+    assert aces(np.array(1.0)) == pytest.approx(2.54 / 3.16)  # (2.51+0.03)/(2.43+0.59+0.14)
+    assert filmic(np.array(11.2 / 2.0)) == pytest.approx(1.0)   # the white point
+    # exposure in stops scales the input
+    assert tone_map(np.array(0.3), "aces", exposure=1.0) == pytest.approx(aces(np.array(0.6)))
+    assert np.all(to_srgb8(np.zeros((4, 4, 3))) == 0)
+    assert np.all(to_srgb8(np.full((2, 2, 3), 1e6), "filmic") == 255)
+    with pytest.raises(ValueError):
+        tone_map(np.zeros(3), "reinhard")
+
+
+def test_srgb_encoding_at_known_points():
+    lin = np.array([0.0, 0.0031308, 0.18, 0.5, 1.0, 2.0])
+    enc = srgb_encode(lin)
+    np.testing.assert_allclose(enc, [0.0, 0.0404500, 0.4613561, 0.7353570, 1.0, 1.0], atol=2e-6)
+    assert srgb_encode(np.array(0.001)) == pytest.approx(0.01292)
+    np.testing.assert_allclose(srgb_decode(enc[:5]), lin[:5], atol=1e-6)
+    assert srgb_decode(np.array(188 / 255)) == pytest.approx(0.5029, abs=1e-4)
+
+
+# ------------------------------------------------------------- sky, camera, schema
+
+
+def _write_rgbe(path: Path, img: np.ndarray) -> None:
+    """Flat (not run-length encoded) Radiance file, written independently of the reader."""
+    h, w, _ = img.shape
+    m = img.max(axis=-1)
+    mant, exp = np.frexp(m)
+    scale = np.where(m > 1e-32, mant * 256.0 / np.maximum(m, 1e-32), 0.0)
+    rgbe = np.zeros((h, w, 4), np.uint8)
+    rgbe[..., :3] = np.floor(img * scale[..., None]).astype(np.uint8)
+    rgbe[..., 3] = np.where(m > 1e-32, exp + 128, 0)
+    path.write_bytes(b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n" +
+                     f"-Y {h} +X {w}\n".encode() + rgbe.tobytes())
+
+
+def test_radiance_hdr_reader_round_trip(tmp_path):
+    img = np.array([[[1.0, 0.5, 0.25], [4.0, 2.0, 0.0]], [[0.0, 0.0, 0.0], [100.0, 10.0, 1.0]]])
+    _write_rgbe(tmp_path / "sky.hdr", img)
+    got = read_radiance_hdr(tmp_path / "sky.hdr")
+    assert got.shape == (2, 2, 3)
+    np.testing.assert_allclose(got, img, rtol=1 / 128, atol=1e-6)
+
+
+def test_image_sky_lights_a_sphere_like_a_uniform_one(tmp_path):
+    # A constant sky image must give the same furnace result as a uniform sky.
+    _write_rgbe(tmp_path / "grey.hdr", np.full((8, 16, 3), 0.5))
+    loaded = scene_from_dict({"render": dict(FURNACE, sky={"type": "image", "path": "grey.hdr",
+                                                            "intensity": 2.0})},
+                             base_dir=tmp_path)
+    pt = PathTracer(loaded.scene.render, bounds=UNIT_BOX, resolve=loaded.resolve)
+    pt.set_meshes([(_sphere(), "solid")])
+    img = pt.render(16)
+    assert np.abs(img - 1.0).max() < 0.02
+
+
+def test_default_camera_frames_the_domain():
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([1.6, 0.6, 0.8])
+    cam = camera_frame(Camera(), (96, 54), lo, hi)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])])
+    rel = corners - cam.eye
+    depth = rel @ cam.forward
+    assert np.all(depth > 0)
+    sx = (rel @ cam.right) / depth / (cam.tan_half * cam.aspect)
+    sy = (rel @ cam.up) / depth / cam.tan_half
+    assert np.all(np.abs(sx) < 1) and np.all(np.abs(sy) < 1)
+    assert max(np.abs(sx).max(), np.abs(sy).max()) > 0.5  # not a speck in the middle
+
+
+def test_render_schema_defaults_and_errors():
+    r = scene_from_dict({}).scene.render
+    assert r.mode == "none" and tuple(r.resolution) == (960, 540) and r.spp == 64
+    assert r.materials.ice.ior == 1.31 and r.materials.water.ior == 1.33
+    bad = [{"ground": {"albedo": [0.99, 0.5, 0.5], "glossy": 0.1}},
+           {"materials": {"solid": {"diffuse": [0.8, 0.8, 0.8], "glossy": [0.3, 0, 0]}}},
+           {"sky": {"type": "image"}}, {"resolution": [0, 10]}, {"tone_mapping": "reinhard"},
+           {"camera": {"position": [0, 0, 1], "look_at": [0, 0, 0]}},  # up parallel
+           {"mode": "fast"}, {"sun": {"direction": [0, 0, 0]}}, {"spp": 1.5}]
+    for render in bad:
+        with pytest.raises(SceneError):
+            scene_from_dict({"render": render})
+
+
+# --------------------------------------------------------------- reference picture
+
+
+REFERENCE = {
+    "resolution": [96, 72], "spp": 32, "max_depth": 12,
+    "camera": {"position": [0.7, -0.9, 0.55], "look_at": [0.0, 0.0, 0.06]},
+    "ground": {"height": 0.0},
+}
+#: Computed once from the picture (checked by eye at 480 x 360: grey floor, a clear
+#: water slab with blue edges, an ice cube standing in it, its shadow falling to the
+#: front right). "bright" is the fraction of pixels with mean sRGB value above 180.
+REFERENCE_STATS = {"mean": 175.0, "rgb": (168.3, 173.0, 183.6), "bright": 0.456}
+
+
+def test_reference_scene_statistics(tmp_path):
+    cube = trimesh.creation.box((0.16, 0.16, 0.16))
+    cube.apply_translation((0.05, 0.0, 0.11))
+    slab = trimesh.creation.box((0.6, 0.5, 0.06))
+    slab.apply_translation((0.0, 0.0, 0.03))
+    pt = PathTracer(Render.model_validate(REFERENCE), bounds=((-0.4, -0.4, 0.0), (0.4, 0.4, 0.4)))
+    stats = pt.set_meshes([(cube, "ice"), (slab, "water")])
+    assert stats.n_triangles == 24
+    px = pt.to_srgb8(pt.render())
+    from icemelt.render import write_png
+
+    write_png(tmp_path / "reference.png", px)  # kept by pytest for a look
+    lum = px.astype(np.float64).mean(axis=-1)
+    got = {"mean": px.mean(), "rgb": px.reshape(-1, 3).mean(axis=0), "bright": (lum > 180).mean()}
+    assert got["mean"] == pytest.approx(REFERENCE_STATS["mean"], abs=2.0)
+    np.testing.assert_allclose(got["rgb"], REFERENCE_STATS["rgb"], atol=2.0)
+    assert got["bright"] == pytest.approx(REFERENCE_STATS["bright"], abs=0.03)
+    assert got["rgb"][2] > got["rgb"][0] + 8  # water and sky tint the picture blue
+    # Seen through the water slab the floor is darker and bluer than the open floor.
+    floor = px[60:70, 2:20].reshape(-1, 3).astype(np.float64).mean(axis=0)
+    pool = px[38:46, 30:60].reshape(-1, 3).astype(np.float64).mean(axis=0)
+    assert pool.mean() < floor.mean() - 50
+    assert pool[2] - pool[0] > floor[2] - floor[0] + 8
+
+
+# ---------------------------------------------------------------------- CLI
+
+TINY = """\
+name: tiny
+domain: {lo: [0, 0, 0], hi: [0.3, 0.2, 0.3]}
+spacing: 0.03
+time: {frames: 5, fps: 30}
+objects:
+  - {kind: ice, primitive: {type: box, size: [0.09, 0.09, 0.09]}, position: [0.2, 0.1, 0.1]}
+water_blocks:
+  - {lo: [0, 0, 0], hi: [0.12, 0.2, 0.15]}
+render: {resolution: [64, 48], spp: 4}
+"""
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("icemelt: error: "), err
+    return lines[0]
+
+
+def test_cli_run_render_path_then_render_again(tmp_path, capsys):
+    import imageio.v3 as iio
+
+    scene = tmp_path / "tiny.yaml"
+    scene.write_text(TINY)
+    out = tmp_path / "out"
+    rc = cli.main(["run", str(scene), "--frames", "2", "--out", str(out), "--render", "path",
+                   "--export", "npz,obj,mesh-ply", "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    run = out / "tiny"
+    pngs = sorted(p.name for p in (run / "frames").iterdir())
+    assert pngs == ["00000.png", "00001.png", "00002.png"]
+    first = iio.imread(run / "frames" / "00000.png")
+    assert first.shape == (48, 64, 3) and first.dtype == np.uint8
+    assert (run / "video.mp4").stat().st_size > 0
+    assert "mode: path" in (run / "scene.yaml").read_text()
+    for kind in ("ice", "water"):
+        for fmt in ("ply", "obj"):
+            mesh = trimesh.load(run / "meshes" / f"{kind}_00002.{fmt}", force="mesh")
+            assert len(mesh.faces) > 0
+    capsys.readouterr()
+
+    rc = cli.main(["render", str(run), "--spp", "2", "--resolution", "32", "24"])
+    assert rc == 0, capsys.readouterr().err
+    assert "rendered 3 frames (path)" in capsys.readouterr().out
+    again = iio.imread(run / "frames" / "00002.png")
+    assert again.shape == (24, 32, 3)
+
+    # A new run without pictures removes the old ones, so the folder never mixes runs.
+    rc = cli.main(["run", str(scene), "--frames", "1", "--out", str(out), "--quiet"])
+    assert rc == 0
+    assert not (run / "video.mp4").exists()
+    assert not any((run / "frames").iterdir()) and not any((run / "meshes").iterdir())
+
+
+def test_cli_render_bad_run_dir_exits_2(tmp_path, capsys):
+    assert cli.main(["render", str(tmp_path / "missing")]) == 2
+    assert "not a run folder" in _one_error_line(capsys)
+    (tmp_path / "empty").mkdir()
+    assert cli.main(["render", str(tmp_path / "empty")]) == 2
+    assert "no scene.yaml" in _one_error_line(capsys)
+    (tmp_path / "noframes").mkdir()
+    (tmp_path / "noframes" / "scene.yaml").write_text("name: x\n")
+    assert cli.main(["render", str(tmp_path / "noframes")]) == 2
+    assert "particles/NNNNN.npz" in _one_error_line(capsys)
+    assert cli.main(["render", str(tmp_path), "--mode", "fast"]) == 2
+    _one_error_line(capsys)
+    assert cli.main(["run", "x.yaml", "--export", "stl"]) == 2
+    assert "unknown format 'stl'" in _one_error_line(capsys)
+    # A sky image that is not there stops the run before it simulates or writes anything.
+    scene = tmp_path / "sky.yaml"
+    scene.write_text(TINY.replace("render: {resolution: [64, 48], spp: 4}",
+                                  "render: {sky: {type: image, path: nope.hdr}}"))
+    assert cli.main(["run", str(scene), "--render", "path", "--out", str(tmp_path / "o"), "-q"]) == 2
+    assert "nope.hdr" in _one_error_line(capsys) and not (tmp_path / "o").exists()
