@@ -1,7 +1,7 @@
 """Throughput measurement shared by ``icemelt bench`` and ``benchmarks/step_throughput.py``.
 
 Cases, at spacing 0.01 m (h = 2 spacings, about 33 neighbours per bulk particle):
-``dam_break``, a cube of water at one end of a closed tank (water SPH, heat on), and
+``dam_break``, a cube of water at one end of a closed tank (water SPH alone), and
 ``melt``, the full step with air: water, an ice cube and warm air filling a tank
 (SPH + conduction between all kinds + air model + phase change). The first steps (JIT
 compilation, first sort) are excluded; timed steps are steps of the real adaptive-dt
@@ -24,6 +24,7 @@ def dam_break(n_water: int, spacing: float = 0.01) -> dict:
         "domain": {"lo": [0, 0, 0], "hi": [2.5 * a, a, 1.4 * a]},
         "spacing": spacing,
         "water_blocks": [{"lo": [0, 0, 0], "hi": [a, a, a]}],
+        "heat": {"enabled": False},
         "time": {"fps": 1000},
     }
 

@@ -34,7 +34,10 @@ class NeighborGrid:
       cell_start: i32 (n_cells + 1,)  first sorted particle index of each cell
       cell_count: i32 (n_cells,)      particles per cell (scratch of the sort)
       key:        i32 (capacity,)     cell of each particle before reordering
-      slot:       i32 (capacity,)     rank of the particle inside its cell
+      slot:       i32 (capacity,)     rank of the particle inside its cell (from an atomic)
+      perm:       i32 (capacity,)     old index of the particle at each sorted position;
+                                      cells are ordered by old index, so the sort is
+                                      deterministic (bit-for-bit reruns and resumes)
     Particles outside the box are clamped into the border cells, so indexes stay
     in range for any position (including inf; NaN lands in cell 0).
     """
@@ -62,6 +65,7 @@ class NeighborGrid:
         self.block_sum = ti.field(ti.i32, self.n_blocks + 1)
         self.key = ti.field(ti.i32, self.capacity)
         self.slot = ti.field(ti.i32, self.capacity)
+        self.perm = ti.field(ti.i32, self.capacity)  # sorted position -> old index
         self.overflow = ti.field(ti.i32, ())
         if self.max_neighbors > 0:
             self.nbr = ti.field(ti.i32, self.capacity * self.max_neighbors)
@@ -118,9 +122,27 @@ class NeighborGrid:
             self.cell_start[c] += self.block_sum[c // _SCAN_BLOCK]
 
     @ti.kernel
-    def _scatter(self, src: ti.template(), dst: ti.template(), n: ti.i32):
+    def _place(self, n: ti.i32):
+        # where each particle goes; the rank from the atomic counter depends on thread
+        # timing, so each cell's range is then sorted by the particles' old index:
+        # the order (and every sum over neighbours) is the same run after run
         for i in range(n):
-            k = self.cell_start[self.key[i]] + self.slot[i]
+            self.perm[self.cell_start[self.key[i]] + self.slot[i]] = i
+        for c in range(self.n_cells):
+            lo = self.cell_start[c]
+            hi = self.cell_start[c + 1]
+            for a in range(lo + 1, hi):
+                v = self.perm[a]
+                b = a - 1
+                while b >= lo and self.perm[b] > v:
+                    self.perm[b + 1] = self.perm[b]
+                    b -= 1
+                self.perm[b + 1] = v
+
+    @ti.kernel
+    def _gather_fields(self, src: ti.template(), dst: ti.template(), n: ti.i32):
+        for k in range(n):
+            i = self.perm[k]
             for f in ti.static(range(len(src))):
                 dst[f][k] = src[f][i]
 
@@ -143,7 +165,8 @@ class NeighborGrid:
         particles cell_start[c] .. cell_start[c+1]-1.
         """
         fields, scratch = tuple(fields), tuple(scratch)
-        self._scatter(fields, scratch, n)
+        self._place(n)
+        self._gather_fields(fields, scratch, n)
         self._copy(scratch, fields, n)
 
     # -- neighbour loops ---------------------------------------------------------------

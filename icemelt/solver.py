@@ -254,6 +254,11 @@ class Simulation:
         if self.heat is not None:
             T.run("heat", self._heat, dt)
             T.run("phase", self.heat.change_phase, self.n)
+            n_bad = int(self.heat.n_bad[None])
+            if n_bad:
+                raise SimulationBlowUp(
+                    f"blow-up in stage 'phase' at frame {self.frame}, step {self.steps + 1}: "
+                    f"{n_bad} particles with a NaN/inf enthalpy", "phase", self.frame, n_bad)
         if moving:
             T.run("integrate", self.sph.integrate, self.n, dt)
             a_max, v_max, n_bad = self.sph.read_stats()
@@ -295,6 +300,38 @@ class Simulation:
                 f"{MAX_NEIGHBORS} neighbours (particles crushed together)", "neighbors",
                 self.frame, overflow)
         return n
+
+    # -- checkpoints -------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Everything needed to continue this run: per-particle arrays (model and state
+        groups, in their current order) and the clock. numpy arrays and Python scalars."""
+        P = self.particles
+        return {
+            "x": P.state.x.to_numpy(), "v": P.state.v.to_numpy(), "h": P.state.h.to_numpy(),
+            "T": P.state.T.to_numpy(), "m": P.model.m.to_numpy(), "kind": P.model.kind.to_numpy(),
+            "obj": P.model.obj.to_numpy(), "flags": P.model.flags.to_numpy(),
+            "time": float(self.time), "frame": int(self.frame), "steps": int(self.steps),
+            "dt": float(self.dt), "initial_ice_mass": float(self.initial_ice_mass),
+        }
+
+    def load_state_dict(self, d: dict) -> None:
+        """Restore :meth:`state_dict` output into this simulation (same scene, same n)."""
+        if len(d["x"]) != self.n:
+            raise ValueError(f"checkpoint has {len(d['x'])} particles, the scene {self.n}")
+        P = self.particles
+        P.state.x.from_numpy(np.asarray(d["x"], np.float32))
+        P.state.v.from_numpy(np.asarray(d["v"], np.float32))
+        P.state.h.from_numpy(np.asarray(d["h"], np.float32))
+        P.state.T.from_numpy(np.asarray(d["T"], np.float32))
+        P.model.m.from_numpy(np.asarray(d["m"], np.float32))
+        P.model.kind.from_numpy(np.asarray(d["kind"], np.int32))
+        P.model.obj.from_numpy(np.asarray(d["obj"], np.int32))
+        P.model.flags.from_numpy(np.asarray(d["flags"], np.int32))
+        self.time = float(d["time"])
+        self.frame = int(d["frame"])
+        self.steps = int(d["steps"])
+        self.dt = float(d["dt"])
+        self.initial_ice_mass = float(d["initial_ice_mass"])
 
     # -- diagnostics -------------------------------------------------------------------
     def mean_neighbors(self) -> float:

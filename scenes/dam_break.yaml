@@ -13,6 +13,8 @@ time:
   fps: 30
 sph:
   artificial_viscosity: 0.02
+heat:
+  enabled: false   # one temperature everywhere: nothing to conduct
 water_blocks:
   - lo: [0.0, 0.0, 0.0]
     hi: [0.4, 0.6, 0.5]

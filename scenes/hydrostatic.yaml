@@ -14,6 +14,8 @@ time:
   fps: 20
 sph:
   artificial_viscosity: 0.2
+heat:
+  enabled: false   # one temperature everywhere: nothing to conduct
 water_blocks:
   - lo: [0.0, 0.0, 0.0]
     hi: [0.2, 0.2, 0.4]

@@ -59,6 +59,7 @@ class HeatSolver:
         self.c = ti.field(ti.f32, 4)
         self.rho0 = ti.field(ti.f32, 4)
         self.tmf = ti.field(ti.f32, 4)
+        self.n_bad = ti.field(ti.i32, ())   # particles with a NaN/inf enthalpy (blow-up guard)
         for i in range(4):
             self.k[i] = params.conductivity[i]
             self.c[i] = params.heat_capacity[i]
@@ -122,6 +123,8 @@ class HeatSolver:
             if self.P.model.flags[i] & FLAG_FIXED_T == 0:
                 kind = self.P.model.kind[i]
                 h = self.P.state.h[i]
+                if (ti.bit_cast(h, ti.i32) & 0x7F800000) == 0x7F800000:
+                    self.n_bad[None] += 1
                 new = next_kind(kind, h, L, self.prm.refreezing)
                 if new != kind:
                     self.P.model.kind[i] = new
