@@ -11,13 +11,13 @@ lattice particles filling a sphere, and the whole ``extract_surface``. Usage::
     python benchmarks/marching_cubes_vs_skimage.py --n 256 --arch cpu
 """
 import argparse
-import time
 
 import numpy as np
 from scipy.spatial import cKDTree
 from skimage.measure import marching_cubes as skimage_marching_cubes
 
 from icemelt import runtime
+from icemelt.bench import time_ms as _ms
 from icemelt.surface import extract_surface
 from icemelt.surface.field import particle_field
 from icemelt.surface.marching_cubes import marching_cubes
@@ -38,14 +38,6 @@ def _sphere_particles(n_target: int, spacing: float) -> np.ndarray:
     g = np.arange(-radius, radius + spacing, spacing)
     p = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
     return p[np.linalg.norm(p, axis=1) < radius].astype(np.float32)
-
-
-def _ms(fn, repeats: int) -> tuple:
-    """Run fn ``repeats`` times; (last result, mean wall time in ms)."""
-    t0 = time.perf_counter()
-    for _ in range(repeats):
-        out = fn()
-    return out, (time.perf_counter() - t0) * 1e3 / repeats
 
 
 def main() -> None:

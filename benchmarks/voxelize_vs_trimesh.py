@@ -14,6 +14,7 @@ import numpy as np
 import trimesh
 
 from icemelt import runtime
+from icemelt.bench import time_ms as _ms
 from icemelt.geometry.voxelize import voxelize
 
 
@@ -23,14 +24,6 @@ def _meshes() -> list:
     torus = trimesh.creation.torus(1.0, 0.4, major_sections=128, minor_sections=64)
     return [("icosphere(4) r=1", sphere, 4.0 / 3.0 * math.pi),
             ("torus R=1 r=0.4", torus, 2.0 * math.pi**2 * 1.0 * 0.4**2)]
-
-
-def _ms(fn, repeats: int) -> tuple:
-    """Run fn ``repeats`` times; (last result, mean wall time in ms)."""
-    t0 = time.perf_counter()
-    for _ in range(repeats):
-        out = fn()
-    return out, (time.perf_counter() - t0) * 1e3 / repeats
 
 
 def main() -> None:

@@ -85,6 +85,15 @@ def run_case(n_water: int, steps: int, warmup: int, repeat: int = 3, case: str =
     }
 
 
+def time_ms(fn, repeats: int) -> tuple:
+    """Run fn ``repeats`` times; (last result, mean wall time in ms)."""
+    t0 = time.perf_counter()
+    out = None
+    for _ in range(repeats):
+        out = fn()
+    return out, (time.perf_counter() - t0) * 1e3 / repeats
+
+
 def format_case(r: dict) -> str:
     """One line: counts, particle-steps/s, ms/step, neighbours, stage milliseconds."""
     stages = "  ".join(f"{k} {v:.2f}" for k, v in r["stage_ms"].items())

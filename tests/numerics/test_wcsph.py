@@ -18,25 +18,23 @@ def _water(sim):
     return p, p["kind"] == KIND_WATER
 
 
+def _densities(block_lo, block_hi, domain_hi):
+    loaded = scene_from_dict({
+        "domain": {"lo": [0, 0, 0], "hi": domain_hi}, "spacing": 0.02, "gravity": [0, 0, 0],
+        "water_blocks": [{"lo": block_lo, "hi": block_hi}]})
+    sim = Simulation(loaded)
+    sim._neighbors()
+    sim.sph.density_pressure(sim.n)
+    return _water(sim)
+
+
 def test_bulk_density_is_rest_density():
     """Kernel normalisation in the bulk: a lattice block has rho0 to 1e-4 away from edges."""
-    loaded = scene_from_dict({
-        "domain": {"lo": [0, 0, 0], "hi": [0.3, 0.3, 0.3]}, "spacing": 0.02, "gravity": [0, 0, 0],
-        "water_blocks": [{"lo": [0, 0, 0], "hi": [0.3, 0.3, 0.3]}]})
-    sim = Simulation(loaded)
-    sim._neighbors()
-    sim.sph.density_pressure(sim.n)
-    p, w = _water(sim)
     # everything is bulk here: the domain walls continue the lattice
+    p, w = _densities([0, 0, 0], [0.3, 0.3, 0.3], [0.3, 0.3, 0.3])
     assert np.abs(p["rho"][w] / RHO0 - 1.0).max() < 1e-4
     # the same block in open space: interior particles only
-    loaded = scene_from_dict({
-        "domain": {"lo": [0, 0, 0], "hi": [0.5, 0.5, 0.5]}, "spacing": 0.02, "gravity": [0, 0, 0],
-        "water_blocks": [{"lo": [0.1, 0.1, 0.1], "hi": [0.4, 0.4, 0.4]}]})
-    sim = Simulation(loaded)
-    sim._neighbors()
-    sim.sph.density_pressure(sim.n)
-    p, w = _water(sim)
+    p, w = _densities([0.1, 0.1, 0.1], [0.4, 0.4, 0.4], [0.5, 0.5, 0.5])
     inner = w & np.all((p["x"] > 0.1 + 0.04) & (p["x"] < 0.4 - 0.04), axis=1)
     assert inner.sum() > 500
     assert np.abs(p["rho"][inner] / RHO0 - 1.0).max() < 1e-4
