@@ -2,9 +2,10 @@
 and pushes it.
 
 A temperature emitter drives the enthalpy of the air in its region toward that of its
-temperature with time constant relax_time; a power emitter shares its power over the
-region by volume (air particle i receives P V_i / V_region; the part of the region
-filled by other kinds receives nothing), scaled by heat.time_scale like every heat flow.
+temperature with time constant relax_time; a power emitter shares its power among the
+air particles in its region by their volume (particle i receives P V_i / sum V_air in
+the region), so exactly P (times heat.time_scale, like every heat flow) goes into the
+air; with no air in the region it delivers nothing.
 A non-zero push velocity relaxes the air's velocity toward it with the same time
 constant. Emitters switch on and off by their schedule.
 """
@@ -34,11 +35,12 @@ class Emitters:
         self.lo = ti.Vector.field(3, ti.f32, m)  # box lo, or sphere centre
         self.hi = ti.Vector.field(3, ti.f32, m)  # box hi, or (radius, 0, 0)
         self.mode = ti.field(ti.i32, m)
-        self.value = ti.field(ti.f32, m)        # target h (J/kg) or power density (W/m^3)
+        self.value = ti.field(ti.f32, m)        # target h (J/kg) or scaled power (W)
         self.inv_tau = ti.field(ti.f32, m)
         self.vel = ti.Vector.field(3, ti.f32, m)
         self.push = ti.field(ti.i32, m)
         self.active = ti.field(ti.i32, m)
+        self.vsum = ti.field(ti.f32, m)         # air volume inside the region this step (m^3)
         self._active_host = [None] * m
         for e, spec in enumerate(self.specs):
             r = spec.region
@@ -51,7 +53,7 @@ class Emitters:
                 self.value[e] = air_c * (spec.temperature - melting_point)
             else:
                 self.mode[e] = MODE_POWER
-                self.value[e] = spec.power / r.volume * time_scale
+                self.value[e] = spec.power * time_scale
             self.inv_tau[e] = 1.0 / spec.relax_time
             self.vel[e] = spec.velocity
             self.push[e] = int(math.sqrt(sum(c * c for c in spec.velocity)) > 0)
@@ -75,7 +77,24 @@ class Emitters:
         return inside
 
     @ti.kernel
-    def apply(self, n: ti.i32, dt: ti.f32):
+    def _measure(self, n: ti.i32):
+        for e in range(self.n_em):
+            self.vsum[e] = 0.0
+        for i in range(n):
+            if self.P.model.kind[i] == KIND_AIR:
+                x = self.P.state.x[i]
+                for e in ti.static(range(self.n_em)):
+                    if self.mode[e] == MODE_POWER and self.active[e] and self._inside(e, x):
+                        self.vsum[e] += self.heat.volume(i)
+
+    def apply(self, n: int, dt: float) -> None:
+        """Heat and push the air in every active emitter's region for one step."""
+        if any(s.power is not None for s in self.specs):
+            self._measure(n)
+        self._apply(n, dt)
+
+    @ti.kernel
+    def _apply(self, n: ti.i32, dt: ti.f32):
         for i in range(n):
             if self.P.model.kind[i] == KIND_AIR:
                 x = self.P.state.x[i]
@@ -87,7 +106,8 @@ class Emitters:
                             self.P.state.h[i] = h + (self.value[e] - h) * w
                         else:
                             m_th = self.P.model.m[i] * self.heat.tmf[KIND_AIR]
-                            self.P.state.h[i] += self.value[e] * self.heat.volume(i) * dt / m_th
+                            share = self.heat.volume(i) / ti.max(self.vsum[e], 1e-30)
+                            self.P.state.h[i] += self.value[e] * share * dt / m_th
                         if self.push[e]:
                             v = self.P.state.v[i]
                             self.P.state.v[i] = v + (self.vel[e] - v) * w

@@ -207,3 +207,23 @@ def test_ice_cube_in_warm_air_melts_monotonically():
     # energy bookkeeping: the heat the air lost went into the ice
     d1 = sim.diagnostics()
     assert abs(d1["thermal_energy"] / d0["thermal_energy"] - 1.0) < 1e-4
+
+
+def test_power_emitter_energy_budget_and_schedule():
+    """A 5 W emitter inside air, on for the first 0.05 s of 0.1 s: the thermal energy
+    grows by P t time_scale (the region holds only air), and not after it switches off."""
+    P, scale = 5.0, 10.0
+    gun = {"region": {"type": "sphere", "center": [0.1, 0.1, 0.1], "radius": 0.05},
+           "power": P, "schedule": [[0.0, 0.05]]}
+    loaded = scene_from_dict({
+        "domain": {"lo": [0, 0, 0], "hi": [0.2, 0.2, 0.2]}, "spacing": 0.02, "gravity": [0, 0, 0],
+        "heat": {"time_scale": scale}, "air": {"enabled": True, "temperature": 20.0},
+        "emitters": [gun]})
+    sim = Simulation(loaded)
+    e0 = sim.diagnostics()["thermal_energy"]
+    _run_until(sim, 0.05)
+    e1 = sim.diagnostics()["thermal_energy"]
+    _run_until(sim, 0.1)
+    e2 = sim.diagnostics()["thermal_energy"]
+    assert (e1 - e0) == pytest.approx(P * 0.05 * scale, rel=1e-3)
+    assert abs(e2 - e1) < 1e-4 * abs(e1 - e0)
