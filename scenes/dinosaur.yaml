@@ -54,5 +54,10 @@ emitters:
     temperature: 70.0
     velocity: [-0.8, 0.0, 0.1]
     relax_time: 0.05
+render:
+  camera:
+    position: [0.25, -1.25, 0.5]
+    look_at: [0.0, 0.0, 0.25]
+    fov: 36.0
 output:
   export: [npz]
