@@ -12,13 +12,16 @@ import contextlib
 import dataclasses
 import logging
 import math
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import List, Optional, Sequence
 
 from icemelt import __version__, runtime
 from icemelt.io import RunDir, RunDirError, frame_record
+from icemelt.io.run_dir import SCENE_FILE
 from icemelt.scene import SceneError, load_scene, resolved_yaml
 
 log = logging.getLogger(__name__)
@@ -97,6 +100,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="pictures per frame into frames/NNNNN.png and video.mp4: path "
                           "(path tracer), raster (GGUI preview) or none (default: the "
                           "scene's render.mode, none unless set)")
+    run.add_argument("--checkpoint-every", type=_frames, metavar="K",
+                     help="write checkpoint.npz every K frames, and at the end (default: the "
+                          "scene's output.checkpoint_every, 10)")
+    run.add_argument("--resume", metavar="RUN_DIR",
+                     help="continue the run in RUN_DIR from its checkpoint.npz, with its "
+                          "scene.yaml, up to the scene's frame count (or --frames N in all)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
 
@@ -119,6 +128,29 @@ def build_parser() -> argparse.ArgumentParser:
                         help="path (path tracer) or raster (GGUI preview) (default: the "
                              "run's render.mode, path when that is none)")
     render.set_defaults(func=cmd_render)
+
+    view = sub.add_parser("view", parents=[common], help="watch a scene in an interactive window",
+                          description="Simulate SCENE in a Taichi GGUI window: mouse orbits, "
+                          "pans and zooms; keys: space pause, n step, r reset, c colour, "
+                          "m surfaces, e emitters, arrows move the first emitter.")
+    view.add_argument("scene", nargs="?", metavar="SCENE",
+                      help=f"scene YAML file (default: the shipped {default_scene().name})")
+    view.add_argument("--resolution", type=_frames, nargs=2, metavar=("W", "H"),
+                      default=None, help="window size in pixels (default: 1280 720)")
+    view.add_argument("--offscreen", action="store_true",
+                      help="no window: draw --frames N frames into --out DIR/view_NNNNN.png")
+    view.add_argument("--frames", type=_frames, metavar="N", default=None,
+                      help="with --offscreen: frames to simulate and draw (default: 10)")
+    view.add_argument("--out", metavar="DIR", default=None,
+                      help="with --offscreen: folder of the pictures (default: view/)")
+    view.set_defaults(func=cmd_view)
+
+    plot = sub.add_parser("plot", parents=[common], help="plot a run's log.jsonl",
+                          description="Write PNG plots of RUN_DIR/log.jsonl against simulated "
+                          "time into RUN_DIR/plots/: melted fraction, thermal energy, mean "
+                          "temperature and particles per kind, wall time per stage.")
+    plot.add_argument("run_dir", metavar="RUN_DIR", help="run folder written by icemelt run")
+    plot.set_defaults(func=cmd_plot)
 
     bench = sub.add_parser("bench", parents=[common], help="print throughput figures",
                            description="Time the full solver step on dam-break tanks of "
@@ -147,9 +179,10 @@ def _start_taichi(arch: str) -> runtime.RuntimeInfo:
 
 
 def _with_overrides(loaded, frames: Optional[int], out: Optional[str],
-                    export: Optional[List[str]], render: Optional[str] = None):
-    """``loaded`` with the command line's --frames/--out/--export/--render written into
-    the scene, so scene.yaml records what was run."""
+                    export: Optional[List[str]], render: Optional[str] = None,
+                    checkpoint_every: Optional[int] = None):
+    """``loaded`` with the command line's --frames/--out/--export/--render/--checkpoint-every
+    written into the scene, so scene.yaml records what was run."""
     scene = loaded.scene
     time_cfg = scene.time if frames is None else scene.time.model_copy(update={"frames": frames})
     upd = {}
@@ -157,6 +190,8 @@ def _with_overrides(loaded, frames: Optional[int], out: Optional[str],
         upd["dir"] = str(out)
     if export is not None:
         upd["export"] = list(export)
+    if checkpoint_every is not None:
+        upd["checkpoint_every"] = int(checkpoint_every)
     output = scene.output.model_copy(update=upd) if upd else scene.output
     render_cfg = scene.render if render is None else scene.render.model_copy(update={"mode": render})
     scene = scene.model_copy(update={"time": time_cfg, "output": output, "render": render_cfg})
@@ -219,41 +254,130 @@ def cmd_bench(args) -> int:
     return EXIT_OK
 
 
+class _StopOnSigint:
+    """While active, a first Ctrl-C (SIGINT) only sets :attr:`requested`, so the run can
+    finish its frame and save a checkpoint; a second one interrupts at once. The
+    previous handler is restored on exit. Outside the main thread it does nothing."""
+
+    def __init__(self):
+        self.requested = False
+        self._old = None
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self) -> "_StopOnSigint":
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+            self._old = None
+
+
+def _numbered(folder: Path, suffix: Optional[str], up_to: int) -> List[Path]:
+    """Files NNNNN<suffix> in ``folder`` with NNNNN <= up_to, in frame order."""
+    if not folder.is_dir():
+        return []
+    found = [p for p in folder.iterdir() if p.stem.isdigit() and len(p.stem) >= 5
+             and (suffix is None or p.suffix == suffix) and int(p.stem) <= up_to]
+    return sorted(found, key=lambda p: (int(p.stem), p.suffix))
+
+
+def _resume_hint(run_dir: RunDir) -> str:
+    return f"resume with: icemelt run --resume {run_dir.root}"
+
+
+def _prepare_resume(args):
+    """(loaded, run_dir, state) of ``--resume RUN_DIR``; raises the user errors."""
+    from icemelt.io.checkpoint import read_checkpoint
+
+    if args.scene is not None:
+        raise UsageError("give either SCENE or --resume RUN_DIR, not both")
+    if args.out is not None:
+        raise UsageError("--out cannot be used with --resume (the run continues in RUN_DIR)")
+    run_dir = RunDir.existing(args.resume, need=(SCENE_FILE,))
+    if not run_dir.checkpoint.is_file():
+        raise RunDirError(f"{str(args.resume)!r} holds no {run_dir.checkpoint.name}; "
+                          f"it cannot be resumed")
+    loaded = load_scene(run_dir.scene_yaml)
+    state = read_checkpoint(run_dir.checkpoint)
+    return loaded, run_dir, state
+
+
 def cmd_run(args) -> int:
     from tqdm import tqdm
 
+    from icemelt.io.checkpoint import CheckpointError, write_checkpoint
     from icemelt.render import FrameOutputs, remove_stale_outputs
+    from icemelt.render.frames import FRAMES_DIR
     from icemelt.solver import Simulation, SimulationBlowUp, plan
 
-    loaded = _load(args.scene)
-    loaded = _with_overrides(loaded, args.frames, args.out, args.export, args.render)
+    resume = args.resume is not None
+    if resume:
+        loaded, run_dir, state = _prepare_resume(args)
+    else:
+        loaded, run_dir, state = _load(args.scene), None, None
+    loaded = _with_overrides(loaded, args.frames, None if resume else args.out, args.export,
+                             args.render, args.checkpoint_every)
     scene = loaded.scene
-    run_dir = RunDir.for_scene(scene.output.dir, loaded.name)
+    if run_dir is None:
+        run_dir = RunDir.for_scene(scene.output.dir, loaded.name)
+    n_frames, every = scene.time.n_frames, scene.output.every
+    if resume and int(state["frame"]) >= n_frames:
+        print(f"icemelt: {run_dir.root} is already at frame {int(state['frame'])} of "
+              f"{n_frames}; nothing to do (use --frames N for more)")
+        return EXIT_OK
     info = _start_taichi(args.arch)
     sim = Simulation(loaded, plan(loaded))
+    if resume:
+        try:
+            sim.load_state_dict(state)
+        except (ValueError, KeyError) as e:
+            raise CheckpointError(f"{run_dir.checkpoint}: does not fit {run_dir.scene_yaml} "
+                                  f"({' '.join(str(e).split())})") from None
     outputs = FrameOutputs(loaded, run_dir.root, render=scene.render.mode,
                            mesh_formats=[f for f in loaded.scene.output.export if f in MESH_EXPORTS])
-    run_dir.create()
-    remove_stale_outputs(run_dir.root)
-    run_dir.write_scene(resolved_yaml(loaded))
-    n_frames, every = scene.time.n_frames, scene.output.every
     formats = [f for f in scene.output.export if f in PARTICLE_FORMATS]
-    log.info("running %s on %s: %d frames, %d particles -> %s", loaded.name, info.arch,
-             n_frames, sim.n, run_dir.root)
+    ckpt_every = scene.output.checkpoint_every
+    if resume:
+        start = sim.frame
+        run_dir.truncate_log(start)
+        run_dir.remove_particles_after(start)
+        run_dir.write_scene(resolved_yaml(loaded))
+        if outputs.renderer is not None:  # video.mp4 of the whole run, earlier pictures too
+            outputs.pngs = _numbered(run_dir.root / FRAMES_DIR, ".png", start)
+        parts = _numbered(run_dir.particles, None, start)
+        last = int(parts[-1].stem) if parts else None
+        log.info("resuming %s from frame %d (t = %.4g s)", run_dir.root, start, sim.time)
+    else:
+        run_dir.create()
+        remove_stale_outputs(run_dir.root)
+        run_dir.write_scene(resolved_yaml(loaded))
+        arrays = sim.particles.to_numpy()
+        last = 0 if run_dir.write_particles(0, arrays, sim.time, formats) else None
+        if outputs.active:
+            outputs.write(0, arrays)
+        write_checkpoint(run_dir.checkpoint, sim.state_dict())
+    ckpt_frame = sim.frame
+    log.info("running %s on %s: frames %d..%d, %d particles -> %s", loaded.name, info.arch,
+             sim.frame + 1, n_frames, sim.n, run_dir.root)
 
-    arrays = sim.particles.to_numpy()
-    last = 0 if run_dir.write_particles(0, arrays, sim.time, formats) else None
-    if outputs.active:
-        outputs.write(0, arrays)
-    logged = 0
+    logged = sim.frame
     sim.timers.reset()
-    bar = tqdm(total=n_frames, desc=loaded.name, unit="frame", file=sys.stderr,
-               disable=True if args.quiet else None, dynamic_ncols=True)
+    bar = tqdm(total=n_frames, initial=sim.frame, desc=loaded.name, unit="frame",
+               file=sys.stderr, disable=True if args.quiet else None, dynamic_ncols=True)
     t_start = time.perf_counter()
     steps0 = sim.steps
+    frames0 = sim.frame
+    stop = _StopOnSigint()
     try:
-        with run_dir.open_log() as frame_log:
-            for _ in range(n_frames):
+        with stop, run_dir.open_log(append=resume) as frame_log:
+            while sim.frame < n_frames and not stop.requested:
                 t0 = time.perf_counter()
                 steps = sim.advance_frame()
                 diag = sim.diagnostics()
@@ -265,6 +389,9 @@ def cmd_run(args) -> int:
                         run_dir.write_particles(sim.frame, arrays, sim.time, formats)
                         last = sim.frame
                     outputs.write(sim.frame, arrays)  # frames/NNNNN.png, meshes/
+                if sim.frame % ckpt_every == 0 or sim.frame == n_frames or stop.requested:
+                    write_checkpoint(run_dir.checkpoint, sim.state_dict())
+                    ckpt_frame = sim.frame
                 now = time.perf_counter()
                 stages["output"] = now - t_out
                 frame_log.write(frame_record(
@@ -277,20 +404,26 @@ def cmd_run(args) -> int:
                 bar.update(1)
     except SimulationBlowUp as e:
         bar.close()
-        print(f"icemelt: error: {' '.join(str(e).split())}; {_written(run_dir, logged, last)}",
-              file=sys.stderr)
+        print(f"icemelt: error: {' '.join(str(e).split())} [stage {e.stage}, frame {e.frame}, "
+              f"{e.n_bad} bad particles]; last good checkpoint {run_dir.checkpoint} (frame "
+              f"{ckpt_frame}); {_written(run_dir, logged, last)}", file=sys.stderr)
         return EXIT_BLOWUP
     except KeyboardInterrupt:
         bar.close()
-        print(f"icemelt: interrupted at frame {sim.frame}; {_written(run_dir, logged, last)}",
-              file=sys.stderr)
+        print(f"icemelt: interrupted at frame {sim.frame}; {_written(run_dir, logged, last)}; "
+              f"checkpoint of frame {ckpt_frame}; {_resume_hint(run_dir)}", file=sys.stderr)
         return EXIT_INTERRUPT
     bar.close()
+    if stop.requested:
+        print(f"icemelt: interrupted after frame {sim.frame} of {n_frames}, checkpoint saved; "
+              f"{_resume_hint(run_dir)}", file=sys.stderr)
+        return EXIT_INTERRUPT
     outputs.finish(scene.time.fps / every)  # video.mp4 when more than one picture
     wall = time.perf_counter() - t_start
     n_moving = sim.built.counts["water"] + sim.built.counts["air"]
     steps = sim.steps - steps0
-    print(f"icemelt: {n_frames} frame{'s' if n_frames != 1 else ''} ({sim.time:.4g} s simulated), "
+    done = sim.frame - frames0
+    print(f"icemelt: {done} frame{'s' if done != 1 else ''} ({sim.time:.4g} s simulated), "
           f"{steps} steps, "
           f"{wall:.2f} s wall, {n_moving * steps / max(wall, 1e-9):.3g} particle-steps/s "
           f"({n_moving} moving particles)")
@@ -310,6 +443,51 @@ def cmd_render(args) -> int:
     print(f"icemelt: rendered {n} frame{'s' if n != 1 else ''} ({res.mode}) in "
           f"{time.perf_counter() - t0:.2f} s")
     print(f"output: {Path(args.run_dir) / 'frames'}" + (f", {res.video}" if res.video else ""))
+    return EXIT_OK
+
+
+def cmd_plot(args) -> int:
+    from icemelt.io.plots import plot_run
+
+    files = plot_run(args.run_dir)
+    print(f"icemelt: {len(files)} plots in {Path(args.run_dir) / 'plots'}: "
+          f"{', '.join(p.name for p in files)}")
+    return EXIT_OK
+
+
+def cmd_view(args) -> int:
+    from icemelt.render.raster import vulkan_available
+    from icemelt.render.viewer import Viewer, display_available
+    from icemelt.solver import SimulationBlowUp
+
+    if not args.offscreen and (args.frames is not None or args.out is not None):
+        raise UsageError("--frames and --out go with --offscreen")
+    loaded = _load(args.scene)
+    if not args.offscreen and not display_available():
+        raise UsageError("no display (DISPLAY / WAYLAND_DISPLAY not set) for the viewer "
+                         "window; use icemelt run --render raster for offscreen pictures, "
+                         "or icemelt view --offscreen")
+    ok, why = vulkan_available()
+    if not ok:
+        raise UsageError(f"the viewer needs a Vulkan device: {why}")
+    _start_taichi(args.arch)
+    resolution = tuple(args.resolution) if args.resolution else (1280, 720)
+    viewer = Viewer(loaded, resolution, show_window=not args.offscreen)
+    try:
+        if args.offscreen:
+            out = Path(args.out if args.out is not None else "view")
+            if out.exists() and not out.is_dir():
+                raise UsageError(f"--out {str(out)!r} is an existing file, not a folder")
+            files = viewer.run_offscreen(args.frames or 10, out)
+            print(f"icemelt: {len(files)} pictures in {out}")
+        else:
+            viewer.run()
+    except SimulationBlowUp as e:
+        print(f"icemelt: error: {' '.join(str(e).split())} [stage {e.stage}, frame {e.frame}, "
+              f"{e.n_bad} bad particles]", file=sys.stderr)
+        return EXIT_BLOWUP
+    finally:
+        viewer.close()
     return EXIT_OK
 
 
@@ -335,10 +513,11 @@ def _logging(verbose: bool):
 def _user_errors() -> tuple:
     """Exceptions that mean bad input: one line on stderr, exit 2, no traceback."""
     from icemelt.geometry.meshio import MeshError
+    from icemelt.io.checkpoint import CheckpointError
     from icemelt.render import RenderError
 
     return (UsageError, SceneError, MeshError, runtime.BackendUnavailable, RunDirError,
-            RenderError)
+            RenderError, CheckpointError)
 
 
 def _fail(err, code: int = EXIT_USAGE) -> int:

@@ -7,10 +7,12 @@ One step, always in this order:
   3. forces      pressure (eq. 2), pair-mean viscosity (eq. 3), gravity, air buoyancy (eq. 6)
   4. heat        conduction between all kinds (eq. 1, Cleary & Monaghan 1999), emitters
   5. phase       enthalpy -> temperature; ice that absorbed its latent heat becomes water
-  6. integrate   symplectic Euler for fluid particles, domain backstop
-  7. dt          next step from the CFL, force, viscosity and heat-diffusion limits
-Rigid bodies will slot in between phase and integrate. With sph.frozen only 1, 2
-(for the neighbour lists), 4, 5 and 7 run.
+  6. rigid       (rigid.enabled) melted particles leave their bodies, bodies split into
+                 connected pieces, force and torque per body (fluid, gravity, contacts),
+                 integrate the bodies and place their particles
+  7. integrate   symplectic Euler for fluid particles, domain backstop
+  8. dt          next step from the CFL, force, viscosity, heat-diffusion and contact limits
+With sph.frozen only 1, 2 (for the neighbour lists), 4, 5 and 8 run.
 """
 import logging
 import math
@@ -29,6 +31,8 @@ from icemelt.sph.kernels import lattice_kernel_sum
 from icemelt.sph.viscosity import effective_viscosity
 from icemelt.sph.wcsph import SPHParams, WCSPH
 from icemelt.emitters import Emitters
+from icemelt.rigid.bodies import RigidBodies
+from icemelt.rigid.contact import RigidParams, damping_ratio, default_stiffness
 from icemelt.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_SOLID, KIND_WATER, Particles
 from icemelt.thermal.heat import HeatSolver, ThermalParams
 from icemelt.timing import StageTimers
@@ -70,6 +74,7 @@ class Plan:
     alpha_heat: float
     memory_bytes: int
     grid_cells: int
+    rigid: Optional[RigidParams] = None
 
 
 def plan(loaded) -> Plan:
@@ -103,7 +108,9 @@ def plan(loaded) -> Plan:
         box_lo=tuple(float(c) for c in lat.origin),
         box_hi=tuple(float(c) for c in lat.inner_hi), air_theta=float(scene.air.theta),
         buoyancy_sigma=float(scene.air.buoyancy_sigma),
-        buoyancy_t_max=float(scene.air.buoyancy_t_max), gather_static=thermal.enabled)
+        buoyancy_t_max=float(scene.air.buoyancy_t_max),
+        gather_static=thermal.enabled or rigid_on(scene), rigid=rigid_on(scene))
+    rigid = rigid_params(scene, rest[KIND_ICE] * s ** 3) if rigid_on(scene) else None
     pad = wall_layers * s
     dims = np.ceil((lat.inner_hi - lat.origin + 2 * pad) / h) + 2
     cells = int(np.prod(dims))
@@ -112,10 +119,28 @@ def plan(loaded) -> Plan:
         kinds.append(KIND_SOLID)
     alpha_heat = thermal.diffusivity_limit(rest, kinds) * thermal.time_scale if thermal.enabled else 0.0
     limits = step_limits(params, scene, alpha_heat, a_max=float(np.linalg.norm(scene.gravity)),
-                         v_max=float(np.max(np.linalg.norm(built.particles.v, axis=1))))
+                         v_max=float(np.max(np.linalg.norm(built.particles.v, axis=1))),
+                         rigid=rigid)
     return Plan(built=built, params=params, thermal=thermal, wall_layers=wall_layers,
                 dt0=limits.dt, alpha_heat=alpha_heat,
-                memory_bytes=memory_estimate_bytes(built.n, cells), grid_cells=cells)
+                memory_bytes=memory_estimate_bytes(built.n, cells), grid_cells=cells,
+                rigid=rigid)
+
+
+def rigid_on(scene) -> bool:
+    """Whether ice moves as rigid bodies (rigid.enabled and the particles move)."""
+    return bool(scene.rigid.enabled) and not scene.sph.frozen
+
+
+def rigid_params(scene, m_particle: float) -> RigidParams:
+    """Contact constants of ``scene.rigid`` for ice particles of mass ``m_particle`` (kg)."""
+    r = scene.rigid
+    s = float(scene.spacing)
+    k = float(r.stiffness) if r.stiffness is not None else default_stiffness(
+        m_particle, float(np.linalg.norm(scene.gravity)), s)
+    return RigidParams(diameter=s, stiffness=k, zeta=damping_ratio(float(r.restitution)),
+                       mu_solid=float(r.friction_solid), mu_ice=float(r.friction_ice),
+                       split_every=int(r.split_every), m_particle=float(m_particle))
 
 
 def check_memory(loaded, wall_layers: int, h: float) -> int:
@@ -143,20 +168,24 @@ def check_memory(loaded, wall_layers: int, h: float) -> int:
 
 @dataclass
 class StepLimits:
-    """Time-step limits (s): CFL (sound + flow), force, viscous, heat; ``dt`` the smallest."""
+    """Time-step limits (s): CFL (sound + flow), force, viscous, heat, rigid contact;
+    ``dt`` the smallest."""
 
     cfl: float
     force: float
     viscous: float
     heat: float
     dt: float
+    contact: float = math.inf
 
 
-def step_limits(params: SPHParams, scene, alpha_heat: float, a_max: float, v_max: float) -> StepLimits:
+def step_limits(params: SPHParams, scene, alpha_heat: float, a_max: float, v_max: float,
+                rigid: Optional[RigidParams] = None) -> StepLimits:
     """dt <= cfl s / (c0 + v_max), 0.25 sqrt(s / a_max), 0.125 s^2 / nu_max (Monaghan 1992;
     Morris et al. 1997), 0.25 s^2 / alpha (see HEAT_DT_COEFF) and time.max_dt, with s
     the spacing (= smoothing length) and alpha the largest pair diffusivity times
-    heat.time_scale. With sph.frozen only the heat limit and heat.max_dt apply."""
+    heat.time_scale; with rigid ice also 0.1 sqrt(m_p / k) (contact springs).
+    With sph.frozen only the heat limit and heat.max_dt apply."""
     s = params.spacing
     heat = HEAT_DT_COEFF * s * s / alpha_heat if alpha_heat > 0 else math.inf
     if scene.sph.frozen:
@@ -166,8 +195,9 @@ def step_limits(params: SPHParams, scene, alpha_heat: float, a_max: float, v_max
     cfl = scene.time.cfl * s / (params.sound_speed + v_max)
     force = 0.25 * math.sqrt(s / a_max) if a_max > 0 else math.inf
     viscous = 0.125 * s * s / nu if nu > 0 else math.inf
-    return StepLimits(cfl=cfl, force=force, viscous=viscous, heat=heat,
-                      dt=min(scene.time.max_dt, cfl, force, viscous, heat))
+    contact = rigid.dt_limit if rigid is not None else math.inf
+    return StepLimits(cfl=cfl, force=force, viscous=viscous, heat=heat, contact=contact,
+                      dt=min(scene.time.max_dt, cfl, force, viscous, heat, contact))
 
 
 @ti.data_oriented
@@ -202,6 +232,10 @@ class Simulation:
             self.heat = HeatSolver(self.particles, self.grid, self.params.h, plan_.thermal,
                                    self.params.rest_density)
         self.sph = WCSPH(self.particles, self.grid, self.params, heat=self.heat)
+        self.rigid = None
+        if plan_.rigid is not None:
+            self.rigid = RigidBodies(self.particles, self.grid, plan_.rigid,
+                                     n_ice=self.built.counts["ice"])
         if self.heat is not None:
             if self.scene.emitters:
                 self.emitters = Emitters(
@@ -238,7 +272,8 @@ class Simulation:
             self.emitters.apply(self.n, dt)
 
     def _next_dt(self, a_max: float, v_max: float) -> float:
-        self.limits = step_limits(self.params, self.scene, self.plan.alpha_heat, a_max, v_max)
+        self.limits = step_limits(self.params, self.scene, self.plan.alpha_heat, a_max, v_max,
+                                  rigid=self.plan.rigid)
         return self.limits.dt
 
     def step(self, dt: Optional[float] = None) -> float:
@@ -259,9 +294,14 @@ class Simulation:
                 raise SimulationBlowUp(
                     f"blow-up in stage 'phase' at frame {self.frame}, step {self.steps + 1}: "
                     f"{n_bad} particles with a NaN/inf enthalpy", "phase", self.frame, n_bad)
+        if self.rigid is not None:
+            T.run("rigid", self.rigid.step, self.n, dt)
         if moving:
             T.run("integrate", self.sph.integrate, self.n, dt)
             a_max, v_max, n_bad = self.sph.read_stats()
+            if self.rigid is not None:
+                v_rigid, bad_rigid = self.rigid.read_stats()
+                v_max, n_bad = max(v_max, v_rigid), n_bad + bad_rigid
         else:
             a_max, v_max, n_bad = 0.0, 0.0, 0
         self.time += dt
@@ -304,12 +344,16 @@ class Simulation:
     # -- checkpoints -------------------------------------------------------------------
     def state_dict(self) -> dict:
         """Everything needed to continue this run: per-particle arrays (model and state
-        groups, in their current order) and the clock. numpy arrays and Python scalars."""
+        groups, in their current order) and the clock. numpy arrays and Python scalars.
+        Rigid bodies are rebuilt from their particles on loading (their particles carry
+        the rigid velocities, so the bodies' momenta are kept; body-frame offsets are
+        recomputed)."""
         P = self.particles
         return {
             "x": P.state.x.to_numpy(), "v": P.state.v.to_numpy(), "h": P.state.h.to_numpy(),
             "T": P.state.T.to_numpy(), "m": P.model.m.to_numpy(), "kind": P.model.kind.to_numpy(),
             "obj": P.model.obj.to_numpy(), "flags": P.model.flags.to_numpy(),
+            "body": P.model.body.to_numpy(),
             "time": float(self.time), "frame": int(self.frame), "steps": int(self.steps),
             "dt": float(self.dt), "initial_ice_mass": float(self.initial_ice_mass),
         }
@@ -327,6 +371,10 @@ class Simulation:
         P.model.kind.from_numpy(np.asarray(d["kind"], np.int32))
         P.model.obj.from_numpy(np.asarray(d["obj"], np.int32))
         P.model.flags.from_numpy(np.asarray(d["flags"], np.int32))
+        if "body" in d:
+            P.model.body.from_numpy(np.asarray(d["body"], np.int32))
+        if self.rigid is not None:
+            self.rigid.reset()  # bodies follow from the particles' rigid velocities
         self.time = float(d["time"])
         self.frame = int(d["frame"])
         self.steps = int(d["steps"])
@@ -380,4 +428,12 @@ class Simulation:
             "mean_temperature": {k: (float(r[i, 4] / r[i, 0]) if r[i, 0] > 0 else None)
                                  for i, k in enumerate(KIND_NAMES)},
             "melted_fraction": float(melted),
+            **self._body_diagnostics(),
         }
+
+    def _body_diagnostics(self) -> dict:
+        """With rigid ice: number of bodies and their centres of mass (m)."""
+        if self.rigid is None:
+            return {}
+        m, com, _, _ = self.rigid.bodies()
+        return {"bodies": int(len(m)), "body_positions": com.astype(float).tolist()}

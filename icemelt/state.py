@@ -4,7 +4,10 @@ Three groups (after Warp's Model/State split):
   * ``model``   per-particle constants that travel with the particle when arrays are
                 reordered: mass m (kg, the mass in the momentum equation), kind
                 (KIND_*; changes only when ice melts or water freezes), obj (scene
-                object index, -1 for domain walls), flags (FLAG_*);
+                object index, -1 for domain walls), flags (FLAG_*), body (rigid
+                body index of an ice particle, -1 for none; changes when ice melts
+                or a body splits), r0 (m, vec3, offset from the body's centre of
+                mass in the body frame; meaningful only when body >= 0);
   * ``state``   per-particle dynamic values, also reordered: x (m), v (m/s),
                 h (J/kg, specific enthalpy; 0 = ice at the melting point),
                 T (degC, follows from h and kind);
@@ -30,12 +33,14 @@ KIND_BY_NAME = {n: k for k, n in enumerate(KIND_NAMES)}
 FLAG_FIXED_T = 1
 FLAG_INSULATED = 2
 
-ModelT = ti.types.struct(m=ti.f32, kind=ti.i32, obj=ti.i32, flags=ti.i32)
+ModelT = ti.types.struct(m=ti.f32, kind=ti.i32, obj=ti.i32, flags=ti.i32, body=ti.i32,
+                         r0=ti.math.vec3)
 StateT = ti.types.struct(x=ti.math.vec3, v=ti.math.vec3, h=ti.f32, T=ti.f32)
 
 #: Bytes per particle: model + state, their sort scratch, scratch fields, grid
 #: key/slot, the boundary flag and a neighbour list of MAX_NEIGHBORS (64) entries.
-BYTES_PER_PARTICLE = 2 * 16 + 2 * 32 + (4 + 4 + 4 + 12 + 8) + 8 + 4 + 4 * 65
+#: Rigid ice adds two i32 labels per particle (connected components).
+BYTES_PER_PARTICLE = 2 * 32 + 2 * 32 + (4 + 4 + 4 + 12 + 8) + 8 + 4 + 4 * 65 + 8
 
 
 @dataclass
@@ -45,7 +50,8 @@ class ParticleArrays:
     x: (N, 3) float32 m; v: (N, 3) float32 m/s; m: (N,) float32 kg;
     kind: (N,) int32 KIND_*; obj: (N,) int32 object index or -1;
     h: (N,) float32 J/kg specific enthalpy; T: (N,) float32 degC (consistent with h);
-    flags: (N,) int32 FLAG_*.
+    flags: (N,) int32 FLAG_*; body: (N,) int32 rigid-body label, default the object
+    index for ice and -1 otherwise (the rigid stage turns labels into bodies).
     """
 
     x: np.ndarray
@@ -56,6 +62,7 @@ class ParticleArrays:
     h: np.ndarray = None
     T: np.ndarray = None
     flags: np.ndarray = None
+    body: np.ndarray = None
 
     def __post_init__(self):
         n = self.n
@@ -65,6 +72,8 @@ class ParticleArrays:
             self.T = np.zeros(n, np.float32)
         if self.flags is None:
             self.flags = np.zeros(n, np.int32)
+        if self.body is None:
+            self.body = np.where(np.asarray(self.kind) == KIND_ICE, self.obj, -1).astype(np.int32)
 
     @property
     def n(self) -> int:
@@ -98,6 +107,8 @@ class Particles:
         self.model.kind.from_numpy(np.ascontiguousarray(arrays.kind, dtype=np.int32))
         self.model.obj.from_numpy(np.ascontiguousarray(arrays.obj, dtype=np.int32))
         self.model.flags.from_numpy(np.ascontiguousarray(arrays.flags, dtype=np.int32))
+        self.model.body.from_numpy(np.ascontiguousarray(arrays.body, dtype=np.int32))
+        self.model.r0.from_numpy(np.zeros((arrays.n, 3), np.float32))
         self.state.h.from_numpy(np.ascontiguousarray(arrays.h, dtype=np.float32))
         self.state.T.from_numpy(np.ascontiguousarray(arrays.T, dtype=np.float32))
 

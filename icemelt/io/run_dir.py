@@ -7,6 +7,7 @@ Layout::
       log.jsonl               one JSON object per simulated frame (see frame_record)
       particles/00000.npz     frame 0 is the initial state, then every output.every frames
       particles/00000.ply     when ply export is on
+      checkpoint.npz          the latest full state (icemelt.io.checkpoint), for --resume
 
 A new run into an existing run folder overwrites ``scene.yaml`` and ``log.jsonl`` and
 removes the previous run's frame files (``particles/NNNNN.npz|ply``), so the folder
@@ -17,12 +18,14 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import re
 from pathlib import Path
 from typing import Dict, Iterable, List, Mapping
 
 import numpy as np
 
+from icemelt.io.checkpoint import CHECKPOINT_FILE
 from icemelt.io.particles import without_walls, write_npz, write_ply
 
 log = logging.getLogger(__name__)
@@ -32,7 +35,7 @@ LOG_FILE = "log.jsonl"
 PARTICLES_DIR = "particles"
 #: Particle export formats and their writers.
 WRITERS = {"npz": write_npz, "ply": write_ply}
-_FRAME_FILE = re.compile(r"^\d{5,}\.(npz|ply)$")
+_FRAME_FILE = re.compile(r"^(\d{5,})\.(npz|ply)$")
 
 
 class RunDirError(ValueError):
@@ -58,6 +61,25 @@ class RunDir:
         if particles.exists() and not particles.is_dir():
             raise RunDirError(f"{str(particles)!r} is an existing file, not a folder")
         return cls(root)
+
+    @classmethod
+    def existing(cls, path, need: Iterable[str] = (SCENE_FILE,)) -> "RunDir":
+        """An existing run folder holding the files ``need``; raises RunDirError naming
+        the first thing missing (one line)."""
+        root = Path(path).expanduser()
+        if not root.exists():
+            raise RunDirError(f"{str(path)!r}: run folder not found")
+        if not root.is_dir():
+            raise RunDirError(f"{str(path)!r} is a file, not a run folder written by icemelt run")
+        for name in need:
+            if not (root / name).is_file():
+                raise RunDirError(f"{str(path)!r} is not a run folder written by icemelt run "
+                                  f"(no {name} in it)")
+        return cls(root)
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.root / CHECKPOINT_FILE
 
     @property
     def scene_yaml(self) -> Path:
@@ -92,8 +114,36 @@ class RunDir:
         self.scene_yaml.write_text(text, encoding="utf-8")
         return self.scene_yaml
 
-    def open_log(self) -> "FrameLog":
-        return FrameLog(self.log_jsonl)
+    def open_log(self, append: bool = False) -> "FrameLog":
+        """The frame log; a new one, or (``append``) the existing one continued."""
+        return FrameLog(self.log_jsonl, append=append)
+
+    def truncate_log(self, frame: int) -> int:
+        """Keep only the log records of frames up to ``frame`` (rewritten through a
+        temporary file and a rename); returns how many stay."""
+        records = read_log(self.log_jsonl) if self.log_jsonl.is_file() else []
+        kept = [r for r in records if isinstance(r, dict) and int(r.get("frame", 0)) <= frame]
+        tmp = self.log_jsonl.with_name(f".{LOG_FILE}.tmp{os.getpid()}")
+        try:
+            with open(tmp, "w", encoding="utf-8") as f:
+                for r in kept:
+                    f.write(json.dumps(_jsonable(r), allow_nan=False) + "\n")
+            os.replace(tmp, self.log_jsonl)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return len(kept)
+
+    def remove_particles_after(self, frame: int) -> int:
+        """Delete particle files of frames after ``frame`` (an abandoned run's tail)."""
+        gone = 0
+        if self.particles.is_dir():
+            for p in self.particles.iterdir():
+                m = _FRAME_FILE.match(p.name)
+                if m and int(m.group(1)) > frame and p.is_file():
+                    p.unlink()
+                    gone += 1
+        return gone
 
     def write_particles(self, frame: int, arrays: Mapping[str, np.ndarray], time: float,
                         formats: Iterable[str]) -> List[Path]:
@@ -144,9 +194,9 @@ def frame_record(*, frame: int, time: float, dt: float, steps: int, total_steps:
 class FrameLog:
     """Append-only ``log.jsonl``; every line is flushed, so a killed run keeps its log."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, append: bool = False):
         self.path = Path(path)
-        self._f = open(self.path, "w", encoding="utf-8")
+        self._f = open(self.path, "a" if append else "w", encoding="utf-8")
 
     def write(self, record: Mapping) -> None:
         self._f.write(json.dumps(_jsonable(record), allow_nan=False) + "\n")

@@ -12,6 +12,7 @@ from typing import Annotated, List, Literal, Optional, Tuple, Union
 from pydantic import BaseModel, ConfigDict, Field, StrictFloat, field_validator, model_validator
 
 from icemelt.scene.render_schema import Render
+from icemelt.scene.rigid_schema import Rigid
 from icemelt.scene.schema_base import PositiveFloat, Strict, Vec3, _finite3
 from icemelt.scene.surface_schema import Surface
 from icemelt.scene.thermal_schema import Air, Emitter, Heat
@@ -206,6 +207,7 @@ class Output(Strict):
     dir: str = Field("out", description="parent folder of the run folder out/<scene name>/")
     export: List[ExportFormat] = Field(default_factory=lambda: ["npz"], description="files per frame: npz, ply (particles); mesh-ply, obj (surfaces per kind, see surface)")
     every: Annotated[int, Field(ge=1)] = Field(1, description="write particle files every N frames (-)")
+    checkpoint_every: Annotated[int, Field(ge=1, le=1_000_000)] = Field(10, description="write checkpoint.npz (full state, for icemelt run --resume) every N frames and at the end (-); default 10")
 
 
 class Scene(Strict):
@@ -224,6 +226,7 @@ class Scene(Strict):
     heat: Heat = Field(default_factory=Heat, description="conduction and melting")
     air: Air = Field(default_factory=Air, description="the particle air model")
     emitters: List[Emitter] = Field(default_factory=list, description="heat sources")
+    rigid: Rigid = Field(default_factory=Rigid, description="rigid-body ice (contacts, friction, splitting); off by default")
     output: Output = Field(default_factory=Output, description="output settings")
     surface: Surface = Field(default_factory=Surface, description="marching-cubes surfaces")
     render: Render = Field(default_factory=Render, description="pictures: camera, lights, samples")

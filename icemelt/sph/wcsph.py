@@ -6,10 +6,11 @@ V_i = 1 / delta_i. For one fluid this is the usual sum_j m_j W_ij; across fluids
 very different rest density (water/air) it keeps each particle's density near its
 own rest density at interfaces, where a mass sum would mix them.
 
-Boundaries (domain walls, solid objects and, until rigid bodies exist, ice) are
+Boundaries (domain walls, solid objects and ice) are
 particles on the same lattice (Akinci et al. 2012): they count in delta, carry a
 pressure extrapolated from the fluid around them with the hydrostatic correction of
-Adami, Hu & Adams 2012, and act with no-slip viscosity at zero velocity. (Mirroring
+Adami, Hu & Adams 2012, and act with no-slip viscosity at zero velocity (rigid ice,
+``rigid``: at its rigid-body velocity, and the same pair forces act back on it). (Mirroring
 the fluid particle's own pressure onto the wall, p_b = p_i, is not a field and so not
 conservative: a hydrostatic tank gained kinetic energy; one-sided p_i alone is stable
 but doubles the pressure of the first layer.) The kernels are normalised on the particle lattice (factor kappa), so a
@@ -55,7 +56,8 @@ class SPHParams:
     air_theta: float = 0.0               # eq. (5) (1/degC)
     buoyancy_sigma: float = 0.0          # eq. (6) (m/s^2 degC)
     buoyancy_t_max: float = 200.0        # eq. (6) (degC)
-    gather_static: bool = False          # lists for ice/solid objects too (heat needs them)
+    gather_static: bool = False          # lists for ice/solid objects too (heat, rigid need them)
+    rigid: bool = False                  # ice moves as rigid bodies (icemelt.rigid)
 
     @property
     def stiffness(self) -> float:
@@ -115,12 +117,29 @@ class WCSPH:
                 v_j = P.state.v[j]
                 if kind_j == KIND_SOLID or kind_j == KIND_ICE:
                     mu_j = acc.mu        # no-slip wall: the fluid's own viscosity
-                    v_j = ti.Vector([0.0, 0.0, 0.0])
+                    # solids are still; rigid ice is a boundary moving at its stored
+                    # rigid velocity (static ice has v = 0 in that case too)
+                    if ti.static(not self.prm.rigid) or kind_j == KIND_SOLID:
+                        v_j = ti.Vector([0.0, 0.0, 0.0])
                 grad = kappa * cubic_grad(r_vec, r, h)
                 # eq. (2) without its 1/2, times V_i for a force (N); see module docstring
                 acc.f += -(acc.p + p_j) * acc.vol * vol_j * grad
                 acc.f += pair_mean_viscous_force(acc.mu, mu_j, acc.vol, vol_j, acc.v - v_j,
                                                  r_vec, r2, grad, h)
+
+        @ti.func
+        def ice_force_task(i, j, r_vec, r2, acc: ti.template()):
+            # the fluid -> ice half of force_task's boundary pair, with the signs of
+            # r_vec and grad reversed, so the pair forces cancel (momentum conserved)
+            kind_j = P.model.kind[j]
+            if r2 > 0.0 and self._moves(kind_j):
+                r = ti.sqrt(r2)
+                vol_j = P.vol[j]
+                mu_j = self.mu[kind_j]
+                grad = kappa * cubic_grad(r_vec, r, h)
+                acc.f += -(acc.p + P.p[j]) * acc.vol * vol_j * grad
+                acc.f += pair_mean_viscous_force(mu_j, mu_j, acc.vol, vol_j,
+                                                 acc.v - P.state.v[j], r_vec, r2, grad, h)
 
         @ti.func
         def wall_pressure_task(i, j, r_vec, r2, acc: ti.template()):
@@ -133,6 +152,7 @@ class WCSPH:
         self._density_task = density_task
         self._wall_pressure_task = wall_pressure_task
         self._force_task = force_task
+        self._ice_force_task = ice_force_task
 
     def read_stats(self):
         """(max |a| in m/s^2, max |v| in m/s, number of NaN/inf particles) of the last step."""
@@ -198,7 +218,9 @@ class WCSPH:
 
     @ti.kernel
     def forces(self, n: ti.i32):
-        """Acceleration of every fluid particle: pressure, viscosity, gravity."""
+        """Acceleration of every fluid particle: pressure, viscosity, gravity. With rigid
+        ice, also of every ice particle in a body: the force of the fluid on it over
+        its mass, plus gravity (the rigid stage sums m a per body)."""
         self.stats[0] = 0
         g = ti.Vector(ti.static(self.prm.gravity))
         for i in range(n):
@@ -214,6 +236,12 @@ class WCSPH:
                         a -= g.normalized() * buoyancy_acceleration(
                             self.P.state.T[i], self.prm.buoyancy_sigma, self.prm.buoyancy_t_max)
                 ti.atomic_max(self.stats[0], ti.bit_cast(a.dot(a), ti.i32))
+            elif ti.static(self.prm.rigid):
+                if kind == KIND_ICE and self.P.model.body[i] >= 0:
+                    acc = ForceAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=self.P.state.v[i],
+                                   p=self.P.p[i], vol=self.P.vol[i], mu=0.0)
+                    self.grid.for_each_neighbor(i, self.P.state.x, self._ice_force_task, acc)
+                    a = acc.f / self.P.model.m[i] + g
             self.P.a[i] = a
 
     @ti.kernel
