@@ -31,7 +31,7 @@ KIND_COLORS: Dict[int, Tuple[float, float, float]] = {
 AMBIENT = 0.45
 LIGHT = 0.75
 
-_PROBE = ("import taichi as ti; ti.init(arch=ti.cpu, log_level=ti.ERROR); "
+_PROBE = ("import taichi as ti; from icemelt import runtime; runtime.init('cpu'); "
           "w = ti.ui.Window('probe', (8, 8), show_window=False); "
           "w.get_canvas().set_background_color((0, 0, 0)); "
           "print(w.get_image_buffer_as_numpy().shape)")

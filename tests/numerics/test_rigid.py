@@ -129,8 +129,7 @@ def _slide(tan_angle, mu):
 
 
 @pytest.mark.xfail(strict=True, reason="particle floor is an egg crate: a sliding body's bottom particles drop "
-                          "between floor particles and catch on the next row (known problem)",
-                   strict=False)
+                          "between floor particles and catch on the next row (known problem)")
 def test_incline_slides_when_tan_exceeds_mu():
     """tan(angle) = 0.45 > mu = 0.3: slides; the distance in 0.4 s matches
     a = g (sin - mu cos) from the velocity it had, within 15%."""
