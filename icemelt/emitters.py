@@ -11,7 +11,6 @@ constant. Emitters switch on and off by their schedule.
 """
 import math
 
-import numpy as np
 import taichi as ti
 
 from icemelt.state import KIND_AIR

@@ -7,9 +7,9 @@ Defaults for materials come from shared/REFERENCES.md (CRC Handbook values near 
 from __future__ import annotations
 
 import math
-from typing import Annotated, List, Literal, Optional, Tuple, Union
+from typing import Annotated, List, Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field, StrictFloat, field_validator, model_validator
+from pydantic import Field, StrictFloat, field_validator, model_validator
 
 from icemelt.scene.render_schema import Render
 from icemelt.scene.rigid_schema import Rigid

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from icemelt.sph.kernels import (cubic, cubic_grad, cubic_grad_np, cubic_np, lap_factor,
+from icemelt.sph.kernels import (cubic, cubic_grad, cubic_grad_np, cubic_np,
                                  lattice_kernel_sum)
 
 

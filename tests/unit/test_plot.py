@@ -2,14 +2,13 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
 import pytest
 
 from icemelt import cli
-from icemelt.io.plots import DPI, SIZE_PX, plot_records
+from icemelt.io.plots import SIZE_PX, plot_records
 
 NAMES = ["melted_fraction.png", "thermal_energy.png", "mean_temperature.png", "counts.png",
          "stage_times.png"]

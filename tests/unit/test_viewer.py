@@ -5,7 +5,6 @@ no Vulkan device exists (icemelt.render.raster.vulkan_available, as test_raster)
 """
 from __future__ import annotations
 
-import math
 
 import imageio.v3 as iio
 import numpy as np
