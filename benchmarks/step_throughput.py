@@ -22,7 +22,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--repeat", type=int, default=3, help="timed windows per case; the best is shown")
-    ap.add_argument("--case", choices=["dam_break", "melt"], default="dam_break")
+    ap.add_argument("--case", choices=["dam_break", "melt", "melt_rigid"], default="dam_break")
     ap.add_argument("--arch", default="cpu")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--json", action="store_true", help="print one JSON object per case")

@@ -3,7 +3,8 @@
 Cases, at spacing 0.01 m (h = 2 spacings, about 33 neighbours per bulk particle):
 ``dam_break``, a cube of water at one end of a closed tank (water SPH alone), and
 ``melt``, the full step with air: water, an ice cube and warm air filling a tank
-(SPH + conduction between all kinds + air model + phase change). The first steps (JIT
+(SPH + conduction between all kinds + air model + phase change), and ``melt_rigid``,
+the same with the cube a rigid body (contacts, coupling, splitting checks). The first steps (JIT
 compilation, first sort) are excluded; timed steps are steps of the real adaptive-dt
 loop, in ``repeat`` windows of ``steps`` steps of which the fastest is kept (other
 load on the machine only ever slows a window down). Throughput counts moving
@@ -48,7 +49,15 @@ def melt(n_particles: int, spacing: float = 0.01) -> dict:
     }
 
 
-CASES = {"dam_break": dam_break, "melt": melt}
+def melt_rigid(n_particles: int, spacing: float = 0.01) -> dict:
+    """:func:`melt` with the ice cube a rigid body, floating and melting on the water."""
+    sc = melt(n_particles, spacing)
+    sc["name"] = f"bench_melt_rigid_{n_particles}"
+    sc["rigid"] = {"enabled": True}
+    return sc
+
+
+CASES = {"dam_break": dam_break, "melt": melt, "melt_rigid": melt_rigid}
 
 
 def run_case(n_water: int, steps: int, warmup: int, repeat: int = 3, case: str = "dam_break") -> dict:

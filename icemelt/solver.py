@@ -110,7 +110,8 @@ def plan(loaded) -> Plan:
         buoyancy_sigma=float(scene.air.buoyancy_sigma),
         buoyancy_t_max=float(scene.air.buoyancy_t_max),
         gather_static=thermal.enabled or rigid_on(scene), rigid=rigid_on(scene))
-    rigid = rigid_params(scene, rest[KIND_ICE] * s ** 3) if rigid_on(scene) else None
+    rigid = rigid_params(scene, rest[KIND_ICE] * s ** 3, params.box_lo,
+                         params.box_hi) if rigid_on(scene) else None
     pad = wall_layers * s
     dims = np.ceil((lat.inner_hi - lat.origin + 2 * pad) / h) + 2
     cells = int(np.prod(dims))
@@ -132,15 +133,18 @@ def rigid_on(scene) -> bool:
     return bool(scene.rigid.enabled) and not scene.sph.frozen
 
 
-def rigid_params(scene, m_particle: float) -> RigidParams:
-    """Contact constants of ``scene.rigid`` for ice particles of mass ``m_particle`` (kg)."""
+def rigid_params(scene, m_particle: float, box_lo=(-math.inf,) * 3,
+                 box_hi=(math.inf,) * 3) -> RigidParams:
+    """Contact constants of ``scene.rigid`` for ice particles of mass ``m_particle`` (kg);
+    box_lo, box_hi: inner faces of the domain walls (m)."""
     r = scene.rigid
     s = float(scene.spacing)
     k = float(r.stiffness) if r.stiffness is not None else default_stiffness(
         m_particle, float(np.linalg.norm(scene.gravity)), s)
     return RigidParams(diameter=s, stiffness=k, zeta=damping_ratio(float(r.restitution)),
                        mu_solid=float(r.friction_solid), mu_ice=float(r.friction_ice),
-                       split_every=int(r.split_every), m_particle=float(m_particle))
+                       split_every=int(r.split_every), m_particle=float(m_particle),
+                       box_lo=tuple(box_lo), box_hi=tuple(box_hi))
 
 
 def check_memory(loaded, wall_layers: int, h: float) -> int:
@@ -300,8 +304,13 @@ class Simulation:
             T.run("integrate", self.sph.integrate, self.n, dt)
             a_max, v_max, n_bad = self.sph.read_stats()
             if self.rigid is not None:
-                v_rigid, bad_rigid = self.rigid.read_stats()
+                v_rigid, bad_rigid, escaped = self.rigid.read_stats()
                 v_max, n_bad = max(v_max, v_rigid), n_bad + bad_rigid
+                if escaped and not n_bad:
+                    raise SimulationBlowUp(
+                        f"blow-up in stage 'rigid' at frame {self.frame}, step {self.steps + 1}: "
+                        f"{escaped} ice particles left the domain (a rigid body passed "
+                        f"through a wall)", "rigid", self.frame, escaped)
         else:
             a_max, v_max, n_bad = 0.0, 0.0, 0
         self.time += dt
@@ -432,8 +441,10 @@ class Simulation:
         }
 
     def _body_diagnostics(self) -> dict:
-        """With rigid ice: number of bodies and their centres of mass (m)."""
+        """With rigid ice: number of bodies, their indices (kept for life, a split's
+        largest piece keeps its body's) and their centres of mass (m)."""
         if self.rigid is None:
             return {}
         m, com, _, _ = self.rigid.bodies()
-        return {"bodies": int(len(m)), "body_positions": com.astype(float).tolist()}
+        return {"bodies": int(len(m)), "body_ids": self.rigid.ids().tolist(),
+                "body_positions": com.astype(float).tolist()}

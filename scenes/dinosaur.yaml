@@ -3,14 +3,16 @@
 name: dinosaur
 description: >
   An ice dinosaur (scenes/meshes/dinosaur.obj, made by make_dinosaur.py) standing on
-  a support under its feet, its thin arms resting on a second one; both supports are
-  held at 0 degC. Warm air (30 degC) fills the room, whose walls are held at 30 degC,
-  and a heater on the right blows 70 degC air at the sculpture. Visual settings, not
-  physical ones: heat flows 4000 times faster than the air moves (6 s of motion show
-  about 7 hours of melting), and the air conducts like well-mixed air near a surface
-  (0.25 W/(m K), a natural-convection coefficient of about 12 W/(m^2 K) at this
-  spacing) and holds heat like a large room (1e6 J/(kg K)). Thin parts melt first.
-  The ice stays in place while it melts (rigid-body motion comes later).
+  a support under its feet and leaning forward on its thin arms, which rest on a
+  second support; both supports are held at 0 degC. Warm air (30 degC) fills the
+  room, whose walls are held at 30 degC, and a heater on the right blows 70 degC air
+  at the sculpture. The ice is a rigid body: thin parts melt first, and when the arms
+  are gone the sculpture tips forward onto the front support and its feet slide back
+  off the hind one (docs/validation.md). Visual settings, not physical ones: heat
+  flows 8000 times faster than the air moves (6 s of motion show about 13 hours of
+  melting), and the air conducts like well-mixed air near a surface (0.25 W/(m K), a
+  natural-convection coefficient of about 12 W/(m^2 K) at this spacing) and holds
+  heat like a large room (1e6 J/(kg K)).
 domain:
   lo: [-0.45, -0.2, 0.0]
   hi: [0.45, 0.2, 0.56]
@@ -20,7 +22,7 @@ time:
   duration: 6.0
   fps: 30
 heat:
-  time_scale: 4000.0
+  time_scale: 8000.0
 air:
   enabled: true
   temperature: 30.0
@@ -39,7 +41,7 @@ objects:
   - name: hind_support
     kind: solid
     primitive: {type: box, size: [0.16, 0.2, 0.1]}
-    position: [-0.02, 0.0, 0.05]
+    position: [-0.09, 0.0, 0.05]
     temperature: 0.0
     fixed_temperature: true
   - name: front_support
@@ -54,6 +56,8 @@ emitters:
     temperature: 70.0
     velocity: [-0.8, 0.0, 0.1]
     relax_time: 0.05
+rigid:
+  enabled: true
 render:
   camera:
     position: [0.25, -1.25, 0.5]

@@ -7,6 +7,8 @@
     mean_temperature.png    mean temperature per kind (degC)
     counts.png              particles per kind (-)
     stage_times.png         wall time per solver stage and frame (s)
+    bodies.png              rigid ice: melted fraction and number of bodies (-)
+    body_heights.png        rigid ice: height of each body's centre of mass (m)
 
 Matplotlib draws through its Agg canvas directly, so no GUI backend is chosen and
 the global ``matplotlib.use`` state is left alone. Records without a key (older logs,
@@ -118,6 +120,53 @@ def plot_records(records: Sequence[Mapping], out_dir, name: str = "") -> List[Pa
             ax.set_yscale("log")
         ax.legend(loc="best", fontsize="small")
         written.append(_save(fig, out / f"{'stage_times' if key == 'stages' else key}.png"))
+    written += _body_plots(records, out, prefix)
+    return written
+
+
+def _body_heights(records) -> Dict[int, Tuple[List[float], List[float]]]:
+    """Per body index, (t, z of its centre of mass), from body_ids/body_positions."""
+    out: Dict[int, Tuple[List[float], List[float]]] = {}
+    for r in records:
+        ids, pos = r.get("body_ids"), r.get("body_positions")
+        if not isinstance(ids, list) or not isinstance(pos, list) or r.get("time") is None:
+            continue
+        for b, c in zip(ids, pos):
+            try:
+                z = float(c[2])
+            except (TypeError, ValueError, IndexError):
+                continue
+            t, y = out.setdefault(int(b), ([], []))
+            t.append(float(r["time"]))
+            y.append(z)
+    return out
+
+
+def _body_plots(records, out: Path, prefix: str) -> List[Path]:
+    """bodies.png and body_heights.png of a run with rigid ice (none without)."""
+    t, n = _series(records, lambda r: r["bodies"])
+    if not t:
+        log.info("log has no bodies; bodies.png left out")
+        return []
+    written = []
+    fig, ax = _figure(prefix + "melted fraction and rigid bodies", "melted fraction (-)")
+    tm, ym = _series(records, lambda r: r["melted_fraction"])
+    ax.plot(tm, ym, color="tab:red", label="melted fraction")
+    ax.set_ylim(0.0, max([1e-3] + ym) * 1.1)
+    ax2 = ax.twinx()
+    ax2.step(t, n, where="post", color="tab:blue", label="bodies")
+    ax2.set_ylabel("bodies (-)")
+    ax2.set_ylim(0, max(n) + 1)
+    ax.legend(handles=ax.get_lines() + ax2.get_lines(), loc="upper left", fontsize="small")
+    written.append(_save(fig, out / "bodies.png"))
+    heights = _body_heights(records)
+    if heights:
+        fig, ax = _figure(prefix + "height of each rigid body", "centre of mass z (m)")
+        big = sorted(heights, key=lambda b: -len(heights[b][0]))[:12]
+        for b in sorted(big):
+            ax.plot(*heights[b], label=f"body {b}")
+        ax.legend(loc="best", fontsize="small")
+        written.append(_save(fig, out / "body_heights.png"))
     return written
 
 

@@ -34,6 +34,16 @@ def _ice(sim):
     return p, p["kind"] == KIND_ICE
 
 
+def _melt(sim, mask, steps):
+    """Give the particles in ``mask`` just over their latent heat, then take ``steps``
+    steps of 1e-4 s (they turn to water in the first)."""
+    h = sim.particles.state.h.to_numpy()
+    h[mask] = 1.01 * 334e3
+    sim.particles.state.h.from_numpy(h.astype(np.float32))
+    for _ in range(steps):
+        sim.step(1e-4)
+
+
 def _momenta(sim, mask):
     """Linear and angular (about the origin) momentum of the particles in ``mask``."""
     p = sim.particles.to_numpy()
@@ -128,16 +138,15 @@ def _slide(tan_angle, mu):
     return x1[0] - x0[0], th, sim
 
 
-@pytest.mark.xfail(strict=True, reason="particle floor is an egg crate: a sliding body's bottom particles drop "
-                          "between floor particles and catch on the next row (known problem)")
 def test_incline_slides_when_tan_exceeds_mu():
-    """tan(angle) = 0.45 > mu = 0.3: slides; the distance in 0.4 s matches
-    a = g (sin - mu cos) from the velocity it had, within 15%."""
+    """tan(angle) = 0.45 > mu = 0.3: slides on the flat face of the floor; the distance
+    in 0.4 s matches a = g (sin - mu cos) from the velocity it had, within 5%
+    (measured +0.1%)."""
     dx, th, sim = _slide(0.45, 0.3)
     a = G * (np.sin(th) - 0.3 * np.cos(th))
     # the body started sliding at t = 0: over [0.1, 0.5] s it covers a (0.5^2 - 0.1^2) / 2
     expect = 0.5 * a * (0.5 ** 2 - 0.1 ** 2)
-    assert abs(dx / expect - 1.0) < 0.15
+    assert abs(dx / expect - 1.0) < 0.05
 
 
 def test_incline_stays_when_tan_below_mu():
@@ -168,11 +177,7 @@ def test_melted_neck_splits_dumbbell_conserving_momentum():
     p = sim.particles.to_numpy()
     c_now = p["x"][p["kind"] == KIND_ICE].mean(0)
     neck = (p["kind"] == KIND_ICE) & (np.abs(p["x"][:, 0] - c_now[0]) < 0.04)
-    h = p["h"].copy()
-    h[neck] = 1.01 * 334e3
-    sim.particles.state.h.from_numpy(h.astype(np.float32))
-    for _ in range(20):
-        sim.step(1e-4)
+    _melt(sim, neck, 20)
     d = sim.diagnostics()
     assert d["bodies"] == 2
     p = sim.particles.to_numpy()
@@ -182,3 +187,43 @@ def test_melted_neck_splits_dumbbell_conserving_momentum():
     Pw, _ = _momenta(sim, water)
     P1 = lin.sum(0) + Pw
     assert np.linalg.norm(P1 - P0) < 1e-4 * np.linalg.norm(P0) + 1e-7
+
+
+def test_split_keeps_body_index_on_largest_piece():
+    """A bar cut near one end: the larger piece keeps body index 0, the smaller one gets
+    1; cutting the larger piece again makes body 2, and 0 stays on the largest piece."""
+    bar = _box([0.3, 0.05, 0.05], [0.2, 0.1, 0.1])
+    sim = _sim([bar], [0.4, 0.2, 0.2], gravity=(0, 0, 0), heat=True, rigid={"split_every": 1})
+    sim.step(1e-4)
+    assert sim.diagnostics()["body_ids"] == [0]
+
+    def cut(x_lo, x_hi):
+        p = sim.particles.to_numpy()
+        _melt(sim, (p["kind"] == KIND_ICE) & (p["x"][:, 0] > x_lo) & (p["x"][:, 0] < x_hi), 3)
+        d = sim.diagnostics()
+        return dict(zip(d["body_ids"], (c[0] for c in d["body_positions"])))
+
+    # the bar is 12 columns at x = 0.0625 + 0.025 k; melting the 3rd leaves 2 + 9
+    x_of = cut(0.1, 0.125)
+    assert sorted(x_of) == [0, 1]
+    assert x_of[0] > 0.2 > x_of[1]    # the long piece (right) kept 0
+    # melting the 10th (x 0.2875) cuts the long piece into 6 + 2 columns
+    x_of = cut(0.275, 0.3)
+    assert sorted(x_of) == [0, 1, 2]
+    assert x_of[0] < 0.25 < x_of[2]   # the 6 columns kept 0, the 2 at the end are new
+
+
+def test_body_shot_through_wall_stops_the_run():
+    """A cube thrown at a wall at 60 m/s overruns the contact springs (which store at
+    most k d^2 / 2 a particle, enough for about 16 m/s here) and leaves the domain: the
+    run stops with a blow-up naming the rigid stage instead of losing the body."""
+    from icemelt.solver import SimulationBlowUp
+
+    sim = _sim([_box([0.1, 0.1, 0.1], [0.15, 0.15, 0.15])], [0.3, 0.3, 0.3], gravity=(0, 0, 0))
+    p = sim.particles.to_numpy()
+    v = p["v"].copy()
+    v[p["kind"] == KIND_ICE] = [60.0, 0.0, 0.0]
+    sim.particles.state.v.from_numpy(v.astype(np.float32))
+    with pytest.raises(SimulationBlowUp) as e:
+        _run(sim, 0.05)
+    assert e.value.stage == "rigid" and "left the domain" in str(e.value)

@@ -65,3 +65,23 @@ def test_bad_run_dir_exits_2(tmp_path, capsys, case):
     line = _one_error_line(capsys)
     assert str(run) in line or "run" in line
     assert not (run / "plots").exists() if run.is_dir() else True
+
+
+def test_rigid_runs_get_body_plots(tmp_path):
+    """With bodies in the log: bodies.png (melted fraction + body count) and
+    body_heights.png (one line per body index, including one born mid-run)."""
+    recs = _records()
+    for i, r in enumerate(recs):
+        r["bodies"] = 1 if i < 3 else 2
+        r["body_ids"] = [0] if i < 3 else [0, 1]
+        r["body_positions"] = [[0.0, 0.0, 0.3 - 0.01 * i]] + ([[0.1, 0.0, 0.1]] if i >= 3 else [])
+    files = plot_records(recs, tmp_path)
+    names = [p.name for p in files]
+    assert names[-2:] == ["bodies.png", "body_heights.png"]
+    for name in names[-2:]:
+        img = iio.imread(tmp_path / name)
+        assert img.shape[:2] == (SIZE_PX[1], SIZE_PX[0]) and img[..., :3].std() > 5
+    from icemelt.io.plots import _body_heights
+    h = _body_heights(recs)
+    assert sorted(h) == [0, 1] and len(h[0][0]) == 5 and len(h[1][0]) == 2
+    assert h[0][1][-1] == pytest.approx(0.26)
