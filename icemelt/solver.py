@@ -365,6 +365,7 @@ class Simulation:
             "body": P.model.body.to_numpy(),
             "time": float(self.time), "frame": int(self.frame), "steps": int(self.steps),
             "dt": float(self.dt), "initial_ice_mass": float(self.initial_ice_mass),
+            **({"next_body_id": int(self.rigid.next_id)} if self.rigid is not None else {}),
         }
 
     def load_state_dict(self, d: dict) -> None:
@@ -383,7 +384,9 @@ class Simulation:
         if "body" in d:
             P.model.body.from_numpy(np.asarray(d["body"], np.int32))
         if self.rigid is not None:
-            self.rigid.reset()  # bodies follow from the particles' rigid velocities
+            # bodies follow from the particles' rigid velocities; new pieces continue
+            # the body indices where the checkpointed run left them
+            self.rigid.reset(int(d.get("next_body_id", -1)))
         self.time = float(d["time"])
         self.frame = int(d["frame"])
         self.steps = int(d["steps"])

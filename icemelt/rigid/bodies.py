@@ -257,9 +257,13 @@ class RigidBodies:
         self._assign_ids(n, self.next_id)
         return int(self.counter[1])
 
-    def reset(self) -> None:
+    def reset(self, next_id: int = -1) -> None:
         """Rebuild every body from its particles at the next step (after a checkpoint
-        was loaded: masses, centres, inertia and momenta follow from the particles)."""
+        was loaded: masses, centres, inertia and momenta follow from the particles).
+        New pieces get indices from ``next_id`` on (at least one past the highest body
+        index the particles carry), so indices stay unique across a resume."""
+        carried = int(self.P.model.body.to_numpy().max(initial=-1)) + 1
+        self.next_id = max(int(next_id), carried)
         self._built = False
 
     def update_topology(self, n: int) -> None:

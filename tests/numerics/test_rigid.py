@@ -191,24 +191,32 @@ def test_melted_neck_splits_dumbbell_conserving_momentum():
 
 def test_split_keeps_body_index_on_largest_piece():
     """A bar cut near one end: the larger piece keeps body index 0, the smaller one gets
-    1; cutting the larger piece again makes body 2, and 0 stays on the largest piece."""
+    1; after a checkpoint round trip (state_dict into a new simulation) cutting the
+    larger piece again makes body 2, and 0 stays on the largest piece."""
     bar = _box([0.3, 0.05, 0.05], [0.2, 0.1, 0.1])
-    sim = _sim([bar], [0.4, 0.2, 0.2], gravity=(0, 0, 0), heat=True, rigid={"split_every": 1})
+
+    def new_sim():
+        return _sim([bar], [0.4, 0.2, 0.2], gravity=(0, 0, 0), heat=True,
+                    rigid={"split_every": 1})
+
+    sim = new_sim()
     sim.step(1e-4)
     assert sim.diagnostics()["body_ids"] == [0]
 
-    def cut(x_lo, x_hi):
+    def cut(sim, x_lo, x_hi):
         p = sim.particles.to_numpy()
         _melt(sim, (p["kind"] == KIND_ICE) & (p["x"][:, 0] > x_lo) & (p["x"][:, 0] < x_hi), 3)
         d = sim.diagnostics()
         return dict(zip(d["body_ids"], (c[0] for c in d["body_positions"])))
 
     # the bar is 12 columns at x = 0.0625 + 0.025 k; melting the 3rd leaves 2 + 9
-    x_of = cut(0.1, 0.125)
+    x_of = cut(sim, 0.1, 0.125)
     assert sorted(x_of) == [0, 1]
     assert x_of[0] > 0.2 > x_of[1]    # the long piece (right) kept 0
+    resumed = new_sim()
+    resumed.load_state_dict(sim.state_dict())
     # melting the 10th (x 0.2875) cuts the long piece into 6 + 2 columns
-    x_of = cut(0.275, 0.3)
+    x_of = cut(resumed, 0.275, 0.3)
     assert sorted(x_of) == [0, 1, 2]
     assert x_of[0] < 0.25 < x_of[2]   # the 6 columns kept 0, the 2 at the end are new
 
