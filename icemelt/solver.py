@@ -133,8 +133,7 @@ def rigid_on(scene) -> bool:
     return bool(scene.rigid.enabled) and not scene.sph.frozen
 
 
-def rigid_params(scene, m_particle: float, box_lo=(-math.inf,) * 3,
-                 box_hi=(math.inf,) * 3) -> RigidParams:
+def rigid_params(scene, m_particle: float, box_lo, box_hi) -> RigidParams:
     """Contact constants of ``scene.rigid`` for ice particles of mass ``m_particle`` (kg);
     box_lo, box_hi: inner faces of the domain walls (m)."""
     r = scene.rigid

@@ -84,8 +84,8 @@ class RigidBodies:
         self.n_near = ti.field(ti.i32, ())
         self.exposed = ti.field(ti.i32, n)  # 6-bit mask, valid for listed particles
         # an ice particle more than a spacing beyond a wall's inner face has escaped
-        self._escape_lo = tuple(max(c, -1e30) - params.diameter for c in params.box_lo)
-        self._escape_hi = tuple(min(c, 1e30) + params.diameter for c in params.box_hi)
+        self._escape_lo = tuple(float(c) - params.diameter for c in params.box_lo)
+        self._escape_hi = tuple(float(c) + params.diameter for c in params.box_hi)
         self.n_bodies = 0
         self.steps = 0
         self._built = False

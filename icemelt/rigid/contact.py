@@ -21,7 +21,7 @@ lattice make an egg crate: a body's bottom particles drop between the floor's
 particles and catch on the next row, so a block on an incline steeper than its
 friction angle does not slide. Solid particles sit on the lattice, so each is a
 cube of edge d whose faces without a solid neighbour are exposed (a 6-bit mask from
-its lattice neighbours, :func:`exposed_faces`). An ice particle i at r = x_i - x_j
+its lattice neighbours, :func:`face_bit`). An ice particle i at r = x_i - x_j
 meets solid particle j on the exposed face a with the largest gap g = r . n_a
 (n_a = +-e_x, e_y or e_z; the separating axis of the cube), with the tent weight
 
@@ -67,8 +67,8 @@ class RigidParams:
     mu_ice: float            # friction ice-ice (-)
     split_every: int         # steps between connected-component checks
     m_particle: float        # ice particle mass (kg)
-    box_lo: tuple = (-math.inf,) * 3   # inner faces of the domain walls (m); an ice
-    box_hi: tuple = (math.inf,) * 3    # particle a spacing beyond one has escaped
+    box_lo: tuple            # inner faces of the domain walls (m); an ice particle
+    box_hi: tuple            # a spacing beyond one has escaped
 
     @property
     def dt_limit(self) -> float:

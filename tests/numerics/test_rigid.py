@@ -101,6 +101,24 @@ def test_cube_comes_to_rest_on_floor():
     assert abs(p["x"][ice2, 2].min() - 0.5 * S) < 0.1 * S
 
 
+def test_soft_contact_rests_at_its_compression():
+    """Springs soft enough that a 4-particle column compresses its floor contact by 0.35
+    spacing: the cube rests at that depth (bottom centres at 0.5 - 0.35 spacing) instead
+    of being drawn into the floor by the wall's outer layer, whose only exposed face
+    looks down and which such a deep particle reaches (the bound g > -d/2 of a face)."""
+    m_p = 916.7 * S ** 3
+    k = 4 * m_p * G / (0.35 * S)
+    sim = _sim([_box([0.1, 0.1, 0.1], [0.15, 0.15, 0.06])], [0.3, 0.3, 0.25],
+               rigid={"stiffness": k, "restitution": 0.5})
+    _run(sim, 1.0)
+    p, ice = _ice(sim)
+    z_bottom = p["x"][ice, 2].min()
+    assert abs(z_bottom - (0.5 - 0.35) * S) < 0.03 * S, z_bottom / S
+    _run(sim, 0.5)
+    p, ice = _ice(sim)
+    assert abs(p["x"][ice, 2].min() - z_bottom) < 0.02 * S
+
+
 def _plank_end_drop(supports):
     plank = _box([0.3, 0.1, 0.05], [0.175, 0.1, 0.125])
     sim = _sim([plank] + supports, [0.4, 0.2, 0.3])
