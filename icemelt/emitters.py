@@ -8,9 +8,14 @@ the region), so exactly P (times heat.time_scale, like every heat flow) goes int
 air; with no air in the region it delivers nothing.
 A non-zero push velocity relaxes the air's velocity toward it with the same time
 constant. Emitters switch on and off by their schedule.
+
+The viewer (and any other front end) drives them through :meth:`Emitters.set_enabled`,
+:meth:`Emitters.position`, :meth:`Emitters.move` and :meth:`Emitters.restore`, never
+through their fields.
 """
 import math
 
+import numpy as np
 import taichi as ti
 
 from icemelt.state import KIND_AIR
@@ -23,10 +28,13 @@ MODE_POWER = 1
 class Emitters:
     """All emitters of a scene in small fields; ``apply`` is one pass over particles."""
 
-    def __init__(self, particles, heat, emitters, air_c: float, melting_point: float,
+    def __init__(self, particles, heat, materials, emitters, melting_point: float,
                  time_scale: float):
         self.P = particles
         self.heat = heat
+        self.mat = materials
+        self.enabled = True
+        air_c = float(materials.table.heat_capacity[KIND_AIR])
         self.specs = list(emitters)
         self.n_em = len(self.specs)
         m = max(self.n_em, 1)
@@ -56,6 +64,33 @@ class Emitters:
             self.inv_tau[e] = 1.0 / spec.relax_time
             self.vel[e] = spec.velocity
             self.push[e] = int(math.sqrt(sum(c * c for c in spec.velocity)) > 0)
+        self._regions0 = [(self.lo[e].to_numpy(), self.hi[e].to_numpy()) for e in range(self.n_em)]
+
+    # -- front-end API ---------------------------------------------------------------
+    def set_enabled(self, on: bool) -> None:
+        """Switch every emitter on or off (their schedules still apply when on)."""
+        self.enabled = bool(on)
+
+    def position(self, e: int = 0) -> np.ndarray:
+        """Centre of emitter ``e``'s region (m)."""
+        lo = np.asarray(self.lo[e].to_numpy(), np.float64)
+        return lo if int(self.shape[e]) == 1 else 0.5 * (lo + np.asarray(self.hi[e].to_numpy()))
+
+    def move(self, delta, e: int = 0) -> None:
+        """Shift emitter ``e``'s region by ``delta`` (m); a sphere keeps its radius."""
+        d = np.asarray(delta, np.float64)
+        self.lo[e] = tuple(np.asarray(self.lo[e].to_numpy(), np.float64) + d)
+        if int(self.shape[e]) == 0:
+            self.hi[e] = tuple(np.asarray(self.hi[e].to_numpy(), np.float64) + d)
+
+    def restore(self) -> None:
+        """Every region back where the scene put it, every emitter switched on."""
+        for e, (lo, hi) in enumerate(self._regions0):
+            self.lo[e] = tuple(float(c) for c in lo)
+            self.hi[e] = tuple(float(c) for c in hi)
+        self.enabled = True
+
+    # -- the stage ---------------------------------------------------------------------
 
     def set_time(self, t: float) -> None:
         """Switch emitters by their schedules (writes only on a change)."""
@@ -88,6 +123,8 @@ class Emitters:
 
     def apply(self, n: int, dt: float) -> None:
         """Heat and push the air in every active emitter's region for one step."""
+        if not self.enabled:
+            return
         if any(s.power is not None for s in self.specs):
             self._measure(n)
         self._apply(n, dt)
@@ -104,7 +141,7 @@ class Emitters:
                             h = self.P.state.h[i]
                             self.P.state.h[i] = h + (self.value[e] - h) * w
                         else:
-                            m_th = self.P.model.m[i] * self.heat.tmf[KIND_AIR]
+                            m_th = self.P.model.m[i] * self.mat.tmf[KIND_AIR]
                             share = self.heat.volume(i) / ti.max(self.vsum[e], 1e-30)
                             self.P.state.h[i] += self.value[e] * share * dt / m_th
                         if self.push[e]:

@@ -105,3 +105,13 @@ def ensure(arch: str = "cpu") -> RuntimeInfo:
     """Start Taichi on ``arch`` unless it is already running (any arch)."""
     info = current()
     return info if info is not None else init(arch)
+
+
+def has_f64_atomics() -> bool:
+    """Whether the running backend adds f64 atomically (diagnostics sums use f64 there).
+
+    Metal has no f64 at all; everywhere else Taichi provides f64 atomics (natively or
+    by compare-and-swap). Before :func:`init` this answers for the CPU.
+    """
+    info = current()
+    return info is None or info.arch != "metal"

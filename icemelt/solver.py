@@ -1,227 +1,97 @@
 """Simulation: owns the particle state and runs the stages of DESIGN.md section 3.
 
-One step, always in this order:
+One step, always in this order (each a call of a stage object; a stage the scene
+switches off is an :class:`Off` that does nothing):
   1. neighbours  grid keys, counting sort, reorder particle arrays by cell
-  2. density     rho, V and p of every particle (eq. 2 / eq. 4 equations of state),
-                 then the boundary particles' pressure from the fluid next to them
-  3. forces      pressure (eq. 2), pair-mean viscosity (eq. 3), gravity, air buoyancy (eq. 6)
-  4. heat        conduction between all kinds (eq. 1, Cleary & Monaghan 1999), emitters
-  5. phase       enthalpy -> temperature; ice that absorbed its latent heat becomes water
-  6. rigid       (rigid.enabled) melted particles leave their bodies, bodies split into
+  2. density     rho, V and p of every particle (eq. 2 / eq. 4 equations of state)
+  3. boundary    the boundary particles' pressure from the fluid next to them
+  4. forces      pressure (eq. 2), pair-mean viscosity (eq. 3), gravity, air buoyancy (eq. 6)
+  5. heat        conduction between all kinds (eq. 1, Cleary & Monaghan 1999), emitters
+  6. phase       enthalpy -> temperature; ice that absorbed its latent heat becomes water
+  7. rigid       (rigid.enabled) melted particles leave their bodies, bodies split into
                  connected pieces, force and torque per body (fluid, gravity, contacts),
                  integrate the bodies and place their particles
-  7. integrate   symplectic Euler for fluid particles, domain backstop
-  8. dt          next step from the CFL, force, viscosity, heat-diffusion and contact limits
-With sph.frozen only 1, 2 (for the neighbour lists), 4, 5 and 8 run.
+  8. integrate   symplectic Euler for fluid particles, domain backstop
+  9. guard + dt  the step's one host read (:class:`~icemelt.guard.StepGuard`): blow-up
+                 checks, then the next step from the CFL, force, viscosity,
+                 heat-diffusion and contact limits (:mod:`icemelt.timestep`)
+With sph.frozen only 1, 2 (for the neighbour lists), 5, 6 and 9 run.
+
+Stage timers synchronise the device only when ``profile`` is set (``--profile``, the
+benchmarks); on the CPU backend kernels are synchronous, so the per-stage seconds of
+log.jsonl are right there either way.
 """
 import logging
-import math
-from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 import taichi as ti
 
 from icemelt import runtime
-from icemelt.neighbors import NeighborGrid
-from icemelt.scene.build import (BuiltScene, available_memory_bytes, build_particles,
-                                 memory_estimate_bytes, particle_upper_bound,
-                                 sound_speed_default)
-from icemelt.sph.kernels import lattice_kernel_sum
-from icemelt.sph.viscosity import effective_viscosity
-from icemelt.sph.wcsph import SPHParams, WCSPH
+from icemelt.builder import CELLS_PER_H, Model, ModelBuilder, build_model
 from icemelt.emitters import Emitters
+from icemelt.guard import SimulationBlowUp, StepGuard
+from icemelt.materials import MaterialFields
+from icemelt.neighbors import NeighborGrid
 from icemelt.rigid.bodies import RigidBodies
-from icemelt.rigid.contact import RigidParams, damping_ratio, default_stiffness
-from icemelt.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_SOLID, KIND_WATER, Particles
-from icemelt.thermal.heat import HeatSolver, ThermalParams
+from icemelt.sph.wcsph import WCSPH
+from icemelt.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_WATER, Particles
+from icemelt.thermal.heat import HeatSolver
+from icemelt.timestep import StepLimits, step_limits
 from icemelt.timing import StageTimers
 
 log = logging.getLogger(__name__)
 
-#: Grid cells per support radius: 2 walks 25 rows of 5 cells (125 candidate lattice
-#: sites), 1 walks 9 rows of 3 cells (216 sites).
-CELLS_PER_H = 2
-#: Heat-diffusion step limit dt <= HEAT_DT_COEFF s^2 / alpha. The explicit conduction
-#: scheme's fastest (checkerboard) mode on the lattice decays at 5.8 alpha / s^2, so
-#: stability ends at 0.34; 0.25 keeps a margin.
-HEAT_DT_COEFF = 0.25
 #: Length of a particle's neighbour list; about 33 at rest with h = 2 spacings.
 MAX_NEIGHBORS = 64
 
+#: Older names, kept for callers of the first versions.
+Plan = Model
+plan = build_model
 
-class SimulationBlowUp(RuntimeError):
-    """The state went bad (NaN/inf, particles lost, dt collapsed)."""
-
-    def __init__(self, message: str, stage: str, frame: int, n_bad: int):
-        super().__init__(message)
-        self.stage, self.frame, self.n_bad = stage, frame, n_bad
-
-
-@dataclass
-class Plan:
-    """Everything decided before any simulation field is allocated.
-
-    ``built`` holds the particles (numpy), ``params`` the SPH constants, ``dt0`` the
-    first time step (s), ``memory_bytes`` the estimated device memory.
-    """
-
-    built: BuiltScene
-    params: SPHParams
-    thermal: ThermalParams
-    wall_layers: int
-    dt0: float
-    alpha_heat: float
-    memory_bytes: int
-    grid_cells: int
-    rigid: Optional[RigidParams] = None
+__all__ = ["MAX_NEIGHBORS", "Model", "ModelBuilder", "Off", "Simulation", "SimulationBlowUp",
+           "Stage", "StepLimits", "build_model", "plan"]
 
 
-def plan(loaded) -> Plan:
-    """Voxelize ``loaded`` (a LoadedScene) and fix the SPH constants; allocates no fields."""
-    runtime.ensure()
-    scene = loaded.scene
-    s = float(scene.spacing)
-    h = s * float(scene.sph.smoothing_ratio)
-    wall_layers = int(math.ceil(h / s - 1e-9))
-    check_memory(loaded, wall_layers, h)
-    built = build_particles(loaded, s ** 3, wall_layers)
-    lat = built.lattice
-    c0 = float(scene.sph.sound_speed or sound_speed_default(scene, built))
-    mats = scene.materials
-    scale = tuple(float(scene.air.mass_scale) if k == "air" else 1.0 for k in KIND_NAMES)
-    rest = tuple(float(getattr(mats, k).density) * f for k, f in zip(KIND_NAMES, scale))
-    alpha = float(scene.sph.artificial_viscosity)
-    visc = tuple(effective_viscosity(getattr(mats, k).viscosity, r, alpha, c0, s)
-                 for k, r in zip(KIND_NAMES, rest))
-    thermal = ThermalParams(
-        enabled=bool(scene.heat.enabled), latent_heat=float(scene.heat.latent_heat),
-        melting_point=float(scene.heat.melting_point), refreezing=bool(scene.heat.refreezing),
-        time_scale=float(scene.heat.time_scale),
-        conductivity=tuple(float(getattr(mats, k).conductivity) for k in KIND_NAMES),
-        heat_capacity=tuple(float(getattr(mats, k).heat_capacity) for k in KIND_NAMES),
-        thermal_mass_factor=tuple(1.0 / f for f in scale), air_theta=float(scene.air.theta))
-    params = SPHParams(
-        spacing=s, h=h, kappa=1.0 / (s ** 3 * lattice_kernel_sum(s, h)), sound_speed=c0,
-        rest_density=rest, viscosity=visc, gravity=tuple(float(g) for g in scene.gravity),
-        clamp_negative_pressure=bool(scene.sph.clamp_negative_pressure),
-        box_lo=tuple(float(c) for c in lat.origin),
-        box_hi=tuple(float(c) for c in lat.inner_hi), air_theta=float(scene.air.theta),
-        buoyancy_sigma=float(scene.air.buoyancy_sigma),
-        buoyancy_t_max=float(scene.air.buoyancy_t_max),
-        gather_static=thermal.enabled or rigid_on(scene), rigid=rigid_on(scene))
-    rigid = rigid_params(scene, rest[KIND_ICE] * s ** 3, params.box_lo,
-                         params.box_hi) if rigid_on(scene) else None
-    pad = wall_layers * s
-    dims = np.ceil((lat.inner_hi - lat.origin + 2 * pad) / h) + 2
-    cells = int(np.prod(dims))
-    kinds = [k for k, name in enumerate(KIND_NAMES) if built.counts[name] > 0]
-    if scene.domain.wall_temperature is not None and KIND_SOLID not in kinds:
-        kinds.append(KIND_SOLID)
-    alpha_heat = thermal.diffusivity_limit(rest, kinds) * thermal.time_scale if thermal.enabled else 0.0
-    limits = step_limits(params, scene, alpha_heat, a_max=float(np.linalg.norm(scene.gravity)),
-                         v_max=float(np.max(np.linalg.norm(built.particles.v, axis=1))),
-                         rigid=rigid)
-    return Plan(built=built, params=params, thermal=thermal, wall_layers=wall_layers,
-                dt0=limits.dt, alpha_heat=alpha_heat,
-                memory_bytes=memory_estimate_bytes(built.n, cells), grid_cells=cells,
-                rigid=rigid)
+class Stage:
+    """One enabled stage: ``stage(*args)`` runs ``fn`` under the stage timer ``name``."""
+
+    def __init__(self, name: str, fn, timers: StageTimers):
+        self.name, self.fn, self.timers = name, fn, timers
+
+    def __call__(self, *args):
+        return self.timers.run(self.name, self.fn, *args)
 
 
-def rigid_on(scene) -> bool:
-    """Whether ice moves as rigid bodies (rigid.enabled and the particles move)."""
-    return bool(scene.rigid.enabled) and not scene.sph.frozen
+class Off:
+    """A stage the scene switches off: calling it does nothing (and times nothing)."""
 
+    name = None
 
-def rigid_params(scene, m_particle: float, box_lo, box_hi) -> RigidParams:
-    """Contact constants of ``scene.rigid`` for ice particles of mass ``m_particle`` (kg);
-    box_lo, box_hi: inner faces of the domain walls (m)."""
-    r = scene.rigid
-    s = float(scene.spacing)
-    k = float(r.stiffness) if r.stiffness is not None else default_stiffness(
-        m_particle, float(np.linalg.norm(scene.gravity)), s)
-    return RigidParams(diameter=s, stiffness=k, zeta=damping_ratio(float(r.restitution)),
-                       mu_solid=float(r.friction_solid), mu_ice=float(r.friction_ice),
-                       split_every=int(r.split_every), m_particle=float(m_particle),
-                       box_lo=tuple(box_lo), box_hi=tuple(box_hi))
-
-
-def check_memory(loaded, wall_layers: int, h: float) -> int:
-    """Refuse, before allocating anything, a scene that will not fit in memory.
-
-    Returns the estimated bytes; raises SceneError (one line, naming the file) when the
-    estimate exceeds 90% of the memory the system has available.
-    """
-    from icemelt.scene.load import SceneError
-
-    scene = loaded.scene
-    n = particle_upper_bound(loaded, wall_layers)
-    ext = np.asarray(scene.domain.hi) - np.asarray(scene.domain.lo) + 2 * wall_layers * scene.spacing
-    cells = int(np.prod(np.ceil(ext / (h / CELLS_PER_H)) + 2))
-    # device fields, plus the host-side set-up arrays (about 100 bytes per particle)
-    need = memory_estimate_bytes(n, cells) + 100 * n
-    have = available_memory_bytes()
-    if have and need > 0.9 * have:
-        raise SceneError(str(loaded.path), "spacing",
-                         f"the scene needs about {need / 2**30:.1f} GiB ({n} particles at spacing "
-                         f"{scene.spacing:g} m) but only {have / 2**30:.1f} GiB is available; "
-                         f"use a larger spacing or a smaller domain")
-    return need
-
-
-@dataclass
-class StepLimits:
-    """Time-step limits (s): CFL (sound + flow), force, viscous, heat, rigid contact;
-    ``dt`` the smallest."""
-
-    cfl: float
-    force: float
-    viscous: float
-    heat: float
-    dt: float
-    contact: float = math.inf
-
-
-def step_limits(params: SPHParams, scene, alpha_heat: float, a_max: float, v_max: float,
-                rigid: Optional[RigidParams] = None) -> StepLimits:
-    """dt <= cfl s / (c0 + v_max), 0.25 sqrt(s / a_max), 0.125 s^2 / nu_max (Monaghan 1992;
-    Morris et al. 1997), 0.25 s^2 / alpha (see HEAT_DT_COEFF) and time.max_dt, with s
-    the spacing (= smoothing length) and alpha the largest pair diffusivity times
-    heat.time_scale; with rigid ice also 0.1 sqrt(m_p / k) (contact springs).
-    With sph.frozen only the heat limit and heat.max_dt apply."""
-    s = params.spacing
-    heat = HEAT_DT_COEFF * s * s / alpha_heat if alpha_heat > 0 else math.inf
-    if scene.sph.frozen:
-        return StepLimits(cfl=math.inf, force=math.inf, viscous=math.inf, heat=heat,
-                          dt=min(scene.heat.max_dt, heat))
-    nu = max(params.viscosity[k] / params.rest_density[k] for k in (KIND_WATER, KIND_AIR))
-    cfl = scene.time.cfl * s / (params.sound_speed + v_max)
-    force = 0.25 * math.sqrt(s / a_max) if a_max > 0 else math.inf
-    viscous = 0.125 * s * s / nu if nu > 0 else math.inf
-    contact = rigid.dt_limit if rigid is not None else math.inf
-    return StepLimits(cfl=cfl, force=force, viscous=viscous, heat=heat, contact=contact,
-                      dt=min(scene.time.max_dt, cfl, force, viscous, heat, contact))
+    def __call__(self, *args):
+        return None
 
 
 @ti.data_oriented
 class Simulation:
     """A scene's particles on Taichi and the step loop.
 
-    ``Simulation(loaded)`` voxelizes the scene (see :func:`plan`); pass a ``plan`` made
-    earlier to skip that. Taichi must be running (``runtime.init``); if it is not,
-    the CPU backend is started.
+    ``Simulation(loaded)`` builds the scene's model (:class:`~icemelt.builder.ModelBuilder`);
+    pass a ``model`` made earlier to skip that. Taichi must be running
+    (``runtime.init``); if it is not, the CPU backend is started. ``profile``
+    synchronises the device after every stage, for honest stage times on a GPU.
     """
 
-    def __init__(self, loaded, plan_: Optional[Plan] = None):
+    def __init__(self, loaded, model: Optional[Model] = None, *, profile: bool = False):
         runtime.ensure()
-        if plan_ is None:
-            plan_ = plan(loaded)
+        if model is None:
+            model = build_model(loaded)
         self.loaded = loaded
-        self.scene = loaded.scene
-        self.plan = plan_
-        self.built = plan_.built
-        self.params = plan_.params
-        self.wall_layers = plan_.wall_layers
+        self.scene = scene = loaded.scene
+        self.model = self.plan = model
+        self.built = model.built
+        self.params = model.params
+        self.wall_layers = model.wall_layers
         lat = self.built.lattice
         s = self.params.spacing
         self.n = self.built.n
@@ -229,34 +99,44 @@ class Simulation:
         pad = self.wall_layers * s
         self.grid = NeighborGrid(lat.origin - pad, lat.inner_hi + pad, self.params.h, self.n,
                                  cells_per_h=CELLS_PER_H, max_neighbors=MAX_NEIGHBORS)
-        self.heat = None
-        self.emitters = None
-        if plan_.thermal.enabled:
-            self.heat = HeatSolver(self.particles, self.grid, self.params.h, plan_.thermal,
-                                   self.params.rest_density)
-        self.sph = WCSPH(self.particles, self.grid, self.params, heat=self.heat)
-        self.rigid = None
-        if plan_.rigid is not None:
-            self.rigid = RigidBodies(self.particles, self.grid, plan_.rigid,
-                                     n_ice=self.built.counts["ice"])
-        if self.heat is not None:
-            if self.scene.emitters:
-                self.emitters = Emitters(
-                    self.particles, self.heat, self.scene.emitters,
-                    air_c=float(self.scene.materials.air.heat_capacity),
-                    melting_point=plan_.thermal.melting_point, time_scale=plan_.thermal.time_scale)
-        self._tmf = ti.field(ti.f32, len(KIND_NAMES))
-        for k, f in enumerate(plan_.thermal.thermal_mass_factor):
-            self._tmf[k] = f
+        self.materials = MaterialFields(model.materials)
+        self.guard = StepGuard()
+        self.timers = T = StageTimers(sync=ti.sync if profile else None)
+        self.heat = self.emitters = self.rigid = None
+        if model.thermal.enabled:
+            self.heat = HeatSolver(self.particles, self.grid, self.params.h, model.thermal,
+                                   self.materials, self.guard)
+            if scene.emitters:
+                self.emitters = Emitters(self.particles, self.heat, self.materials,
+                                         scene.emitters,
+                                         melting_point=model.thermal.melting_point,
+                                         time_scale=model.thermal.time_scale)
+        self.sph = WCSPH(self.particles, self.grid, self.params, self.materials, self.guard,
+                         heat=self.heat)
+        if model.rigid is not None:
+            self.rigid = RigidBodies(self.particles, self.grid, model.rigid,
+                                     n_ice=self.built.counts["ice"], guard=self.guard)
+        moving = not scene.sph.frozen
+        on = lambda cond, name, fn: Stage(name, fn, T) if cond else Off()  # noqa: E731
+        self.stage_neighbors = Stage("neighbors", self._neighbors, T)
+        self.stage_density = Stage("density", self.sph.density_pressure, T)
+        self.stage_boundary = on(moving, "boundary", self.sph.boundary_pressure)
+        self.stage_forces = on(moving, "forces", self.sph.forces)
+        self.stage_heat = on(self.heat is not None, "heat", self._heat)
+        self.stage_phase = on(self.heat is not None, "phase",
+                              self.heat.change_phase if self.heat is not None else None)
+        self.stage_rigid = on(self.rigid is not None, "rigid",
+                              self.rigid.step if self.rigid is not None else None)
+        self.stage_integrate = on(moving, "integrate", self.sph.integrate)
         p0 = self.built.particles
         ice = p0.kind == KIND_ICE
         self.initial_ice_mass = float(p0.m[ice].astype(np.float64).sum())
-        self._reduce_out = ti.field(ti.f64, (len(KIND_NAMES), 6))
+        self._acc_type = ti.f64 if runtime.has_f64_atomics() else ti.f32
+        self._reduce_out = ti.field(self._acc_type, (len(KIND_NAMES), 6))
         self.time = 0.0
         self.frame = 0
         self.steps = 0
-        self.timers = StageTimers(sync=ti.sync)
-        self.dt = plan_.dt0
+        self.dt = model.dt0
         self.limits = None
         log.info("simulation: %d particles (%s), h=%.4g m, c0=%.3g m/s, dt=%.3g s", self.n,
                  self.built.counts, self.params.h, self.params.sound_speed, self.dt)
@@ -274,56 +154,31 @@ class Simulation:
             self.emitters.set_time(self.time)
             self.emitters.apply(self.n, dt)
 
-    def _next_dt(self, a_max: float, v_max: float) -> float:
-        self.limits = step_limits(self.params, self.scene, self.plan.alpha_heat, a_max, v_max,
-                                  rigid=self.plan.rigid)
-        return self.limits.dt
-
     def step(self, dt: Optional[float] = None) -> float:
         """Advance one step of ``dt`` (default: the adaptive dt). Returns the dt used."""
         dt = float(self.dt if dt is None else dt)
-        T = self.timers
-        moving = not self.scene.sph.frozen
-        T.run("neighbors", self._neighbors)
-        T.run("density", self.sph.density_pressure, self.n)
-        if moving:
-            T.run("boundary", self.sph.boundary_pressure, self.n)
-            T.run("forces", self.sph.forces, self.n)
-        if self.heat is not None:
-            T.run("heat", self._heat, dt)
-            T.run("phase", self.heat.change_phase, self.n)
-            n_bad = int(self.heat.n_bad[None])
-            if n_bad:
-                raise SimulationBlowUp(
-                    f"blow-up in stage 'phase' at frame {self.frame}, step {self.steps + 1}: "
-                    f"{n_bad} particles with a NaN/inf enthalpy", "phase", self.frame, n_bad)
-        if self.rigid is not None:
-            T.run("rigid", self.rigid.step, self.n, dt)
-        if moving:
-            T.run("integrate", self.sph.integrate, self.n, dt)
-            a_max, v_max, n_bad = self.sph.read_stats()
-            if self.rigid is not None:
-                v_rigid, bad_rigid, escaped = self.rigid.read_stats()
-                v_max, n_bad = max(v_max, v_rigid), n_bad + bad_rigid
-                if escaped and not n_bad:
-                    raise SimulationBlowUp(
-                        f"blow-up in stage 'rigid' at frame {self.frame}, step {self.steps + 1}: "
-                        f"{escaped} ice particles left the domain (a rigid body passed "
-                        f"through a wall)", "rigid", self.frame, escaped)
-        else:
-            a_max, v_max, n_bad = 0.0, 0.0, 0
+        n = self.n
+        self.stage_neighbors()
+        self.stage_density(n)
+        self.stage_boundary(n)
+        self.stage_forces(n)
+        self.stage_heat(dt)
+        self.stage_phase(n)
+        self.stage_rigid(n, dt)
+        self.stage_integrate(n, dt)
+        report = self.guard.read()   # the step's one read back from the device
         self.time += dt
         self.steps += 1
-        if n_bad:
-            raise SimulationBlowUp(
-                f"blow-up in stage 'integrate' at frame {self.frame}, step {self.steps}: "
-                f"{n_bad} particles with NaN/inf position or velocity", "integrate", self.frame, n_bad)
-        self.dt = self._next_dt(a_max=a_max, v_max=v_max)
+        self.guard.check(report, self.frame, self.steps)
+        self.limits = step_limits(self.params, self.model.materials, self.scene,
+                                  self.model.alpha_heat, report.a_max, report.v_max,
+                                  rigid=self.model.rigid)
+        self.dt = self.limits.dt
         if self.dt < self.scene.time.min_dt:
             raise SimulationBlowUp(
                 f"blow-up at frame {self.frame}, step {self.steps}: time step {self.dt:.3g} s fell "
-                f"below time.min_dt = {self.scene.time.min_dt:.3g} s (max |a| = {a_max:.3g} m/s^2)",
-                "dt", self.frame, 0)
+                f"below time.min_dt = {self.scene.time.min_dt:.3g} s (max |a| = "
+                f"{report.a_max:.3g} m/s^2)", "dt", self.frame, 0)
         return dt
 
     def advance_frame(self) -> int:
@@ -402,30 +257,31 @@ class Simulation:
 
     @ti.kernel
     def _reduce(self):
-        for k, c in self._reduce_out:
-            self._reduce_out[k, c] = 0.0
-        L = self.plan.thermal.latent_heat
+        """Sums per kind into _reduce_out (cleared before): f64 where the backend has
+        f64 atomics (runtime.has_f64_atomics), else f32."""
+        L = self.model.thermal.latent_heat
         for i in range(self.n):
             k = self.particles.model.kind[i]
             if self.particles.model.obj[i] >= 0:
-                m = ti.cast(self.particles.model.m[i] * self._tmf[k], ti.f64)  # physical mass
+                m = ti.cast(self.particles.model.m[i] * self.materials.tmf[k], self._acc_type)  # physical mass
                 v = self.particles.state.v[i]
                 h = self.particles.state.h[i]
                 self._reduce_out[k, 0] += 1.0
                 self._reduce_out[k, 1] += m
-                self._reduce_out[k, 2] += 0.5 * m * ti.cast(v.dot(v), ti.f64)
-                self._reduce_out[k, 3] += m * ti.cast(h, ti.f64)
-                self._reduce_out[k, 4] += ti.cast(self.particles.state.T[i], ti.f64)
+                self._reduce_out[k, 2] += 0.5 * m * ti.cast(v.dot(v), self._acc_type)
+                self._reduce_out[k, 3] += m * ti.cast(h, self._acc_type)
+                self._reduce_out[k, 4] += ti.cast(self.particles.state.T[i], self._acc_type)
                 if k == KIND_ICE:  # the part of an ice particle not yet melted
-                    self._reduce_out[k, 5] += m * ti.cast(1.0 - ti.math.clamp(h / L, 0.0, 1.0), ti.f64)
+                    self._reduce_out[k, 5] += m * ti.cast(1.0 - ti.math.clamp(h / L, 0.0, 1.0), self._acc_type)
 
     def diagnostics(self) -> dict:
         """Per kind (walls excluded): counts, mass (kg), mean temperature (degC); kinetic
         energy (J) of the fluids, thermal energy (J, enthalpy from ice at the melting
         point, walls and fixed-temperature solids included), melted fraction of the ice
         present at the start (by mass, partial melting counted)."""
+        self._reduce_out.fill(0)
         self._reduce()
-        r = self._reduce_out.to_numpy()
+        r = self._reduce_out.to_numpy().astype(np.float64)
         counts = {k: int(r[i, 0]) for i, k in enumerate(KIND_NAMES)}
         mass = {k: float(r[i, 1]) for i, k in enumerate(KIND_NAMES)}
         fluid = [i for i, k in enumerate(KIND_NAMES) if k in ("water", "air")]

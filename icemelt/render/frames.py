@@ -142,7 +142,7 @@ def domain_bounds(scene) -> Tuple[np.ndarray, np.ndarray]:
 def static_meshes(loaded) -> List[Tuple[object, str]]:
     """(trimesh.Trimesh, "solid") for every solid object of the scene, in world
     coordinates (solids do not move, so they are built once per run)."""
-    from icemelt.scene.build import object_mesh
+    from icemelt.builder import object_mesh
 
     out = []
     for obj, path in zip(loaded.scene.objects, loaded.mesh_paths()):

@@ -31,29 +31,31 @@ melts away or a split leaves every piece with exactly the momentum it carried.
 """
 import logging
 
-import numpy as np
 import taichi as ti
 
+from icemelt.guard import BAD_RIGID, ESCAPED_RIGID, V2_RIGID
 from icemelt.rigid.contact import (RigidParams, contact_force, face_bit, face_contact_force,
                                    face_normal)
 from icemelt.rigid.integrate import advance_orientation, angular_velocity, quat_to_matrix
+from icemelt.rigid.pieces import DETACHED, LIVE_BODIES, N_PIECES, NEXT_ID, Pieces
 from icemelt.state import KIND_ICE, KIND_SOLID
 
 log = logging.getLogger(__name__)
 
 ContactAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, m=ti.f32, b=ti.i32, dt=ti.f32)
-LabelAcc = ti.types.struct(l=ti.i32, b=ti.i32)
 
 
 @ti.data_oriented
 class RigidBodies:
     """Rigid ice bodies over :class:`~icemelt.state.Particles`; uses the neighbour
-    lists of the step (ice particles must gather them: ``SPHParams.gather_static``)."""
+    lists of the step (ice particles must gather them: ``SPHParams.gather_static``).
+    Writes max |v|^2, NaN/inf and escaped particles into the step guard."""
 
-    def __init__(self, particles, grid, params: RigidParams, n_ice: int):
+    def __init__(self, particles, grid, params: RigidParams, n_ice: int, guard):
         self.P = particles
         self.grid = grid
         self.prm = params
+        self.guard = guard
         n = particles.n
         first = int(particles.model.body.to_numpy().max(initial=-1)) + 1
         self.capacity = cap = max(1, 2 * int(n_ice) + first)
@@ -71,13 +73,8 @@ class RigidBodies:
         self.tau = ti.Vector.field(3, ti.f32, cap)
         self._mx = ti.Vector.field(3, ti.f32, cap)
         self._inertia = ti.Matrix.field(3, 3, ti.f32, cap)
-        self.label = ti.field(ti.i32, n)     # connected-component label (scratch)
-        self.new_id = ti.field(ti.i32, n)    # body index of a root label (scratch)
-        self.piece = ti.field(ti.i32, n)     # particles of the piece rooted here (scratch)
-        self.best = ti.field(ti.i32, cap)    # largest piece of a body (scratch)
-        self.winner = ti.field(ti.i32, cap)  # its root; it keeps the body index (scratch)
-        self.counter = ti.field(ti.i32, 4)   # [changed, pieces, detached, next id]
-        self.stats = ti.field(ti.i32, 3)     # [max |v|^2 as float bits, NaN/inf, escaped]
+        self.pieces = Pieces(particles, grid, params.diameter, cap)
+        self.counter = self.pieces.counter
         # solid particles near ice this step and their exposed faces (contact.py)
         self.stamp = ti.field(ti.i32, n)     # step + 1 when listed this step
         self.near = ti.field(ti.i32, n)      # listed solid particles
@@ -86,7 +83,6 @@ class RigidBodies:
         # an ice particle more than a spacing beyond a wall's inner face has escaped
         self._escape_lo = tuple(float(c) - params.diameter for c in params.box_lo)
         self._escape_hi = tuple(float(c) + params.diameter for c in params.box_hi)
-        self.n_bodies = 0
         self.steps = 0
         self._built = False
         self._make_tasks()
@@ -96,8 +92,6 @@ class RigidBodies:
         d = self.prm.diameter
         k = self.prm.stiffness
         zeta = self.prm.zeta
-        link2 = (1.5 * d) ** 2  # face and edge neighbours on the lattice are connected
-
         reach2 = 3.0 * d * d  # a face contact needs |r| < sqrt(3) d (gap and two tents < d)
 
         @ti.func
@@ -129,133 +123,87 @@ class RigidBodies:
                 acc.f += contact_force(r_vec, ti.sqrt(r2), acc.v - v_j, m_eff, acc.dt,
                                        d, k, zeta, ti.static(self.prm.mu_ice))
 
-        @ti.func
-        def label_task(i, j, r_vec, r2, acc: ti.template()):
-            if r2 < link2 and P.model.body[j] == acc.b and P.model.kind[j] == KIND_ICE:
-                acc.l = ti.min(acc.l, self.label[j])
-
         self._contact_task = contact_task
         self._mark_task = mark_task
         self._faces_task = faces_task
-        self._label_task = label_task
 
-    # -- bodies from particles -----------------------------------------------------------
+    # -- bodies from particles: each kernel one pass; a pass with nothing to do (no
+    # -- particle melted, no split) returns at once, decided on the device ---------------
     @ti.kernel
     def _detach(self, n: ti.i32):
         """Particles that are no longer ice leave their body (they keep x and v)."""
-        self.counter[2] = 0
+        self.counter[DETACHED] = 0
         for i in range(n):
             if self.P.model.body[i] >= 0 and self.P.model.kind[i] != KIND_ICE:
                 self.P.model.body[i] = -1
-                self.counter[2] += 1
+                self.counter[DETACHED] += 1
+
+    @ti.func
+    def _rebuilding(self, force):
+        return force != 0 or self.counter[DETACHED] > 0
 
     @ti.kernel
-    def _label_init(self, n: ti.i32):
-        for i in range(n):
-            self.label[i] = -1
-            if self.P.model.body[i] >= 0:
-                self.label[i] = i
-
-    @ti.kernel
-    def _label_sweep(self, n: ti.i32):
-        """One sweep of min-label propagation within bodies (plus a pointer jump)."""
-        self.counter[0] = 0
-        for i in range(n):
-            l0 = self.label[i]
-            if l0 >= 0:
-                acc = LabelAcc(l=l0, b=self.P.model.body[i])
-                self.grid.for_each_neighbor(i, self.P.state.x, self._label_task, acc)
-                lj = self.label[acc.l]
-                if lj >= 0:
-                    acc.l = ti.min(acc.l, lj)
-                if acc.l < l0:
-                    self.label[i] = acc.l
-                    self.counter[0] += 1
-
-    @ti.kernel
-    def _assign_ids(self, n: ti.i32, next_id: ti.i32):
-        """Body index of every piece (root: label == own index): the largest piece of a
-        body (ties: the lowest root) keeps the body's index, the others get next_id,
-        next_id + 1, ... in root order. counter[1] = pieces, counter[3] = next free id."""
+    def _clear_sums(self, force: ti.i32):
+        self.counter[LIVE_BODIES] = 0
         for b in range(self.capacity):
-            self.best[b] = 0
-            self.winner[b] = n
-        for i in range(n):
-            self.piece[i] = 0
-        for i in range(n):
-            if self.label[i] >= 0:
-                ti.atomic_add(self.piece[self.label[i]], 1)
-        for i in range(n):
-            if self.label[i] == i:
-                ti.atomic_max(self.best[self.P.model.body[i]], self.piece[i])
-        for i in range(n):
-            if self.label[i] == i and self.piece[i] == self.best[self.P.model.body[i]]:
-                ti.atomic_min(self.winner[self.P.model.body[i]], i)
-        self.counter[1] = 0
-        self.counter[3] = next_id
-        ti.loop_config(serialize=True)
-        for i in range(n):
-            if self.label[i] == i:
-                self.counter[1] += 1
-                b = self.P.model.body[i]
-                if self.winner[b] == i:
-                    self.new_id[i] = b
-                else:
-                    self.new_id[i] = self.counter[3]
-                    self.counter[3] += 1
+            if self._rebuilding(force):
+                self.mass[b] = 0.0
+                self._mx[b] = ti.Vector([0.0, 0.0, 0.0])
+                self.lin[b] = ti.Vector([0.0, 0.0, 0.0])
+                self.ang[b] = ti.Vector([0.0, 0.0, 0.0])
+                self._inertia[b] = ti.Matrix.zero(ti.f32, 3, 3)
 
     @ti.kernel
-    def _relabel(self, n: ti.i32):
-        for i in range(n):
-            if self.label[i] >= 0:
-                self.P.model.body[i] = self.new_id[self.label[i]]
-
-    @ti.kernel
-    def _rebuild(self, n: ti.i32):
-        """Mass, centre, inertia and momenta of every body from its particles."""
-        s2 = ti.static(1e-3 * self.prm.diameter ** 2)
-        eye = ti.Matrix.identity(ti.f32, 3)
-        for b in range(self.capacity):
-            self.mass[b] = 0.0
-            self._mx[b] = ti.Vector([0.0, 0.0, 0.0])
-            self.lin[b] = ti.Vector([0.0, 0.0, 0.0])
-            self.ang[b] = ti.Vector([0.0, 0.0, 0.0])
-            self._inertia[b] = ti.Matrix.zero(ti.f32, 3, 3)
+    def _sum_mass(self, n: ti.i32, force: ti.i32):
         for i in range(n):
             b = self.P.model.body[i]
-            if b >= 0:
+            if b >= 0 and self._rebuilding(force):
                 m = self.P.model.m[i]
                 self.mass[b] += m
                 self._mx[b] += m * self.P.state.x[i]
                 self.lin[b] += m * self.P.state.v[i]
+
+    @ti.kernel
+    def _centres(self, force: ti.i32):
         for b in range(self.capacity):
-            if self.mass[b] > 0.0:
+            if self.mass[b] > 0.0 and self._rebuilding(force):
                 self.com[b] = self._mx[b] / self.mass[b]
+
+    @ti.kernel
+    def _sum_inertia(self, n: ti.i32, force: ti.i32):
+        s2 = ti.static(1e-3 * self.prm.diameter ** 2)
+        eye = ti.Matrix.identity(ti.f32, 3)
         for i in range(n):
             b = self.P.model.body[i]
-            if b >= 0:
+            if b >= 0 and self._rebuilding(force):
                 m = self.P.model.m[i]
                 r = self.P.state.x[i] - self.com[b]
                 self.P.model.r0[i] = r
                 self.ang[b] += m * r.cross(self.P.state.v[i])
                 self._inertia[b] += m * ((r.dot(r) + s2) * eye - r.outer_product(r))
+
+    @ti.kernel
+    def _finish_bodies(self, force: ti.i32):
+        eye = ti.Matrix.identity(ti.f32, 3)
         for b in range(self.capacity):
             if self.mass[b] > 0.0:
-                self.q[b] = ti.Vector([1.0, 0.0, 0.0, 0.0])
-                self.R[b] = eye
-                self.I0_inv[b] = self._inertia[b].inverse()
-                self.vel[b] = self.lin[b] / self.mass[b]
-                self.w[b] = self.I0_inv[b] @ self.ang[b]
+                ti.atomic_add(self.counter[LIVE_BODIES], 1)
+                if self._rebuilding(force):
+                    self.q[b] = ti.Vector([1.0, 0.0, 0.0, 0.0])
+                    self.R[b] = eye
+                    self.I0_inv[b] = self._inertia[b].inverse()
+                    self.vel[b] = self.lin[b] / self.mass[b]
+                    self.w[b] = self.I0_inv[b] @ self.ang[b]
 
-    def _components(self, n: int) -> int:
-        """Connected pieces of every body (labels); returns their number."""
-        self._label_init(n)
-        for _ in range(n):
-            self._label_sweep(n)
-            if int(self.counter[0]) == 0:
-                break
-        self._assign_ids(n, self.next_id)
-        return int(self.counter[1])
+    def _rebuild(self, n: int, force: bool) -> None:
+        """Mass, centre, inertia and momenta of every body from its particles, when
+        ``force`` or when a particle left its body this step."""
+        f = int(bool(force))
+        self._clear_sums(f)
+        self._sum_mass(n, f)
+        self._centres(f)
+        self._sum_inertia(n, f)
+        self._finish_bodies(f)
 
     def reset(self, next_id: int = -1) -> None:
         """Rebuild every body from its particles at the next step (after a checkpoint
@@ -271,43 +219,57 @@ class RigidBodies:
         split bodies into connected pieces; rebuild the bodies when anything changed.
 
         Without a detached particle no body can vanish, so as many pieces as live
-        bodies means nothing split and the bodies are left as they are."""
+        bodies means nothing split and the bodies are left as they are. Only the
+        split steps read values back to the host."""
         self._detach(n)
-        detached = int(self.counter[2])
-        changed = detached > 0
+        force = False
         if not self._built or self.steps % self.prm.split_every == 0:
-            pieces = self._components(n)
-            if not self._built or pieces != self.n_bodies or detached:
-                if self._built and pieces != self.n_bodies:
-                    log.info("rigid: %d bodies became %d", self.n_bodies, pieces)
-                self._relabel(n)
-                self.next_id = int(self.counter[3])
-                self.n_bodies = pieces
-                changed = True
-        if changed:
-            self._rebuild(n)
-            self.n_bodies = int((self.mass.to_numpy() > 0).sum())
+            self.pieces.find(n, self.next_id)
+            c = self.counter.to_numpy()
+            # live bodies as the last step's rebuild pass counted them
+            pieces, detached, live = int(c[N_PIECES]), int(c[DETACHED]), int(c[LIVE_BODIES])
+            if not self._built or pieces != live or detached:
+                if self._built and pieces != live:
+                    log.info("rigid: %d bodies became %d", live, pieces)
+                self.pieces.relabel(n)
+                self.next_id = int(c[NEXT_ID])
+                force = True
+        self._rebuild(n, force)
         self._built = True
+
+    @property
+    def n_bodies(self) -> int:
+        """Bodies that have particles (reads the count of the last step back)."""
+        return int(self.counter[LIVE_BODIES])
 
     # -- one step ---------------------------------------------------------------------------
     @ti.kernel
-    def advance(self, n: ti.i32, dt: ti.f32, stamp: ti.i32):
-        """Exposed faces of the solid particles near ice; sum force and torque per body
-        (m a of the particles: fluid + gravity, plus contacts), integrate the bodies,
-        place their particles rigidly."""
+    def _mark_near(self, n: ti.i32, stamp: ti.i32):
+        """List the solid particles within reach of a body particle."""
         self.n_near[None] = 0
         for i in range(n):
             if self.P.model.body[i] >= 0:
                 self.grid.for_each_neighbor(i, self.P.state.x, self._mark_task, stamp)
+
+    @ti.kernel
+    def _exposed_faces(self):
+        """6-bit mask of the faces of every listed solid particle with no solid beside it."""
         for t in range(self.n_near[None]):
             j = self.near[t]
             occupied = 0
             self.grid.scan(j, self.P.state.x, ti.static(1.25 * self.prm.diameter),
                            self._faces_task, occupied)
             self.exposed[j] = ~occupied & 63
+
+    @ti.kernel
+    def _clear_forces(self):
         for b in range(self.capacity):
             self.F[b] = ti.Vector([0.0, 0.0, 0.0])
             self.tau[b] = ti.Vector([0.0, 0.0, 0.0])
+
+    @ti.kernel
+    def _sum_forces(self, n: ti.i32, dt: ti.f32):
+        """Force and torque per body: m a of its particles (fluid + gravity) plus contacts."""
         for i in range(n):
             b = self.P.model.body[i]
             if b >= 0:
@@ -317,6 +279,9 @@ class RigidBodies:
                 f = m * self.P.a[i] + acc.f
                 self.F[b] += f
                 self.tau[b] += (self.P.state.x[i] - self.com[b]).cross(f)
+
+    @ti.kernel
+    def _integrate_bodies(self, dt: ti.f32):
         for b in range(self.capacity):
             if self.mass[b] > 0.0:
                 self.lin[b] += dt * self.F[b]
@@ -330,9 +295,13 @@ class RigidBodies:
                 self.R[b] = R
                 self.vel[b] = v
                 self.w[b] = angular_velocity(R, self.I0_inv[b], self.ang[b])
-        self.stats[0] = 0
-        self.stats[1] = 0
-        self.stats[2] = 0
+
+    @ti.kernel
+    def _place_particles(self, n: ti.i32):
+        """x_i = c + R r0_i, v_i = v + w x (x_i - c); NaN/inf and escape checks."""
+        self.guard.stats[V2_RIGID] = 0
+        self.guard.stats[BAD_RIGID] = 0
+        self.guard.stats[ESCAPED_RIGID] = 0
         lo = ti.Vector(ti.static(self._escape_lo))
         hi = ti.Vector(ti.static(self._escape_hi))
         for i in range(n):
@@ -349,24 +318,28 @@ class RigidBodies:
                     if x[d] < lo[d] or x[d] > hi[d]:
                         out = 1
                 if bad:
-                    ti.atomic_add(self.stats[1], 1)
+                    self.guard.count(BAD_RIGID)
                 elif out:
-                    ti.atomic_add(self.stats[2], 1)
+                    self.guard.count(ESCAPED_RIGID)
                 self.P.state.x[i] = x
                 self.P.state.v[i] = v
-                ti.atomic_max(self.stats[0], ti.bit_cast(v.dot(v), ti.i32))
+                self.guard.max_bits(V2_RIGID, v.dot(v))
+
+    def advance(self, n: int, dt: float, stamp: int) -> None:
+        """Exposed faces of the solid particles near ice; sum force and torque per body,
+        integrate the bodies, place their particles rigidly."""
+        self._mark_near(n, stamp)
+        self._exposed_faces()
+        self._clear_forces()
+        self._sum_forces(n, dt)
+        self._integrate_bodies(dt)
+        self._place_particles(n)
 
     def step(self, n: int, dt: float) -> None:
         """The rigid stage: topology changes, then one step of every body."""
         self.update_topology(n)
         self.advance(n, dt, self.steps + 1)
         self.steps += 1
-
-    def read_stats(self):
-        """(max |v| of rigid particles in m/s, NaN/inf particles, particles more than a
-        spacing beyond the domain walls' inner faces) of the last step."""
-        raw = self.stats.to_numpy().astype(np.int32)
-        return float(np.sqrt(raw[:1].view(np.float32)[0])), int(raw[1]), int(raw[2])
 
     def bodies(self):
         """(mass (kg), centre of mass (m), linear momentum, angular momentum) of the
@@ -379,4 +352,6 @@ class RigidBodies:
     def ids(self):
         """Indices of the bodies that still have particles, in the order of :meth:`bodies`
         (a body keeps its index for life; see the module docstring)."""
+        import numpy as np
+
         return np.flatnonzero(self.mass.to_numpy() > 0)

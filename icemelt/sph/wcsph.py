@@ -26,14 +26,14 @@ the consistent estimate and stays antisymmetric in i, j (momentum conserving).
 from dataclasses import dataclass
 from typing import Tuple
 
-import numpy as np
 import taichi as ti
 
+from icemelt.guard import A2_FLUID, BAD_FLUID, V2_FLUID
 from icemelt.sph.kernels import cubic, cubic_grad
 from icemelt.sph.pressure import linear_eos
 from icemelt.sph.viscosity import pair_mean_viscous_force
 from icemelt.state import KIND_AIR, KIND_ICE, KIND_SOLID, KIND_WATER
-from icemelt.thermal.air import air_rest_density, buoyancy_acceleration
+from icemelt.sph.air import air_rest_density, buoyancy_acceleration
 
 WallAcc = ti.types.struct(w=ti.f32, pw=ti.f32, rw=ti.math.vec3)
 ForceAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, p=ti.f32, vol=ti.f32, mu=ti.f32)
@@ -47,8 +47,6 @@ class SPHParams:
     h: float                       # kernel support radius (m)
     kappa: float                   # lattice normalisation of W (-)
     sound_speed: float             # c0 (m/s)
-    rest_density: Tuple[float, float, float, float]   # by kind (kg/m^3)
-    viscosity: Tuple[float, float, float, float]      # effective, by kind (Pa s)
     gravity: Tuple[float, float, float]               # (m/s^2)
     clamp_negative_pressure: bool
     box_lo: Tuple[float, float, float]   # inner faces of the walls (m)
@@ -74,25 +72,22 @@ class SPHParams:
 class WCSPH:
     """Weakly compressible SPH over a :class:`~icemelt.state.Particles` set.
 
-    ``stats`` (i32, 3): [max |a|^2, max |v|^2, bad particles], written by the force and
-    integration passes, read by the solver (:meth:`read_stats`) for dt and the blow-up
-    guard. The two maxima are float bits: for non-negative floats the integer order is
-    the float order, and an integer atomic max is far cheaper than a float one.
+    Rest densities and viscosities come from the materials table
+    (:class:`icemelt.materials.MaterialFields`). The force and integration passes write
+    max |a|^2, max |v|^2 and the count of NaN/inf particles into the step guard
+    (:class:`icemelt.guard.StepGuard`), which the solver reads once per step.
+    ``heat`` (optional) is called as ``heat.prepare(i)`` in the density pass.
     """
 
-    def __init__(self, particles, grid, params: SPHParams, heat=None):
+    def __init__(self, particles, grid, params: SPHParams, materials, guard, heat=None):
         self.P = particles
         self.heat = heat
         self._has_heat = heat is not None
         self.grid = grid
         self.prm = params
-        self.rest_density = ti.field(ti.f32, 4)
-        self.mu = ti.field(ti.f32, 4)
-        self.stats = ti.field(ti.i32, 3)
+        self.mat = materials
+        self.guard = guard
         self.active = ti.field(ti.i32, particles.n)
-        for k in range(4):
-            self.rest_density[k] = params.rest_density[k]
-            self.mu[k] = params.viscosity[k]
         self._make_tasks()
 
     def _make_tasks(self):
@@ -113,7 +108,7 @@ class WCSPH:
                 kind_j = P.model.kind[j]
                 vol_j = P.vol[j]
                 p_j = P.p[j]
-                mu_j = self.mu[kind_j]
+                mu_j = self.mat.mu[kind_j]
                 v_j = P.state.v[j]
                 if kind_j == KIND_SOLID or kind_j == KIND_ICE:
                     mu_j = acc.mu        # no-slip wall: the fluid's own viscosity
@@ -135,7 +130,7 @@ class WCSPH:
             if r2 > 0.0 and self._moves(kind_j):
                 r = ti.sqrt(r2)
                 vol_j = P.vol[j]
-                mu_j = self.mu[kind_j]
+                mu_j = self.mat.mu[kind_j]
                 grad = kappa * cubic_grad(r_vec, r, h)
                 acc.f += -(acc.p + P.p[j]) * acc.vol * vol_j * grad
                 acc.f += pair_mean_viscous_force(mu_j, mu_j, acc.vol, vol_j,
@@ -154,12 +149,6 @@ class WCSPH:
         self._force_task = force_task
         self._ice_force_task = ice_force_task
 
-    def read_stats(self):
-        """(max |a| in m/s^2, max |v| in m/s, number of NaN/inf particles) of the last step."""
-        raw = self.stats.to_numpy().astype(np.int32)
-        a2, v2 = raw[:2].view(np.float32)
-        return float(np.sqrt(a2)), float(np.sqrt(v2)), int(raw[2])
-
     @ti.func
     def _moves(self, kind):
         return kind == KIND_WATER or kind == KIND_AIR
@@ -171,7 +160,7 @@ class WCSPH:
             if ti.static(self._has_heat):
                 self.heat.prepare(i)
             kind = self.P.model.kind[i]
-            rho0 = self.rest_density[kind]
+            rho0 = self.mat.rho0[kind]
             if self._moves(kind):
                 delta = 0.0
                 self.grid.gather(i, self.P.state.x, ti.static(self.prm.h),
@@ -221,21 +210,21 @@ class WCSPH:
         """Acceleration of every fluid particle: pressure, viscosity, gravity. With rigid
         ice, also of every ice particle in a body: the force of the fluid on it over
         its mass, plus gravity (the rigid stage sums m a per body)."""
-        self.stats[0] = 0
+        self.guard.stats[A2_FLUID] = 0
         g = ti.Vector(ti.static(self.prm.gravity))
         for i in range(n):
             kind = self.P.model.kind[i]
             a = ti.Vector([0.0, 0.0, 0.0])
             if self._moves(kind):
                 acc = ForceAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=self.P.state.v[i],
-                               p=self.P.p[i], vol=self.P.vol[i], mu=self.mu[kind])
+                               p=self.P.p[i], vol=self.P.vol[i], mu=self.mat.mu[kind])
                 self.grid.for_each_neighbor(i, self.P.state.x, self._force_task, acc)
                 a = acc.f / self.P.model.m[i] + g
                 if ti.static(self.prm.buoyancy_sigma > 0.0):
                     if kind == KIND_AIR:  # eq. (6), against gravity
                         a -= g.normalized() * buoyancy_acceleration(
                             self.P.state.T[i], self.prm.buoyancy_sigma, self.prm.buoyancy_t_max)
-                ti.atomic_max(self.stats[0], ti.bit_cast(a.dot(a), ti.i32))
+                self.guard.max_bits(A2_FLUID, a.dot(a))
             elif ti.static(self.prm.rigid):
                 if kind == KIND_ICE and self.P.model.body[i] >= 0:
                     acc = ForceAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=self.P.state.v[i],
@@ -247,8 +236,8 @@ class WCSPH:
     @ti.kernel
     def integrate(self, n: ti.i32, dt: ti.f32):
         """Symplectic Euler for fluid particles; walls are a backstop, not the boundary."""
-        self.stats[1] = 0
-        self.stats[2] = 0
+        self.guard.stats[V2_FLUID] = 0
+        self.guard.stats[BAD_FLUID] = 0
         lo = ti.Vector(ti.static(self.prm.box_lo))
         hi = ti.Vector(ti.static(self.prm.box_hi))
         for i in range(n):
@@ -269,7 +258,7 @@ class WCSPH:
                         x[d] = hi[d]
                         v[d] = ti.min(v[d], 0.0)
                 if bad:
-                    ti.atomic_add(self.stats[2], 1)
+                    self.guard.count(BAD_FLUID)
                 self.P.state.v[i] = v
                 self.P.state.x[i] = x
-                ti.atomic_max(self.stats[1], ti.bit_cast(v.dot(v), ti.i32))
+                self.guard.max_bits(V2_FLUID, v.dot(v))

@@ -1,18 +1,17 @@
 """The heat stages of a step: conduction (eq. 1) with emitters, then the phase change.
 
-Per-kind constants live in small fields indexed by kind (KIND_*): conductivity k
-(W/(m K)), heat capacity c (J/(kg K)), rest density of the momentum equation
-(kg/m^3, used for particle volumes) and the thermal-mass factor (thermal mass / mass:
-1, except for air whose particles are heavier in the momentum equation only).
+Per-kind constants come from the simulation's materials table
+(:class:`icemelt.materials.MaterialFields`): conductivity k (W/(m K)), heat capacity
+c (J/(kg K)), rest density of the momentum equation (kg/m^3, used for particle
+volumes) and the thermal-mass factor (thermal mass / mass: 1, except for air whose
+particles are heavier in the momentum equation only).
 """
 from dataclasses import dataclass
-from typing import Tuple
-
 import taichi as ti
 
 from icemelt.sph.kernels import cubic_grad, lap_factor
 from icemelt.state import FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR, KIND_ICE, KIND_WATER
-from icemelt.thermal.air import air_rest_density
+from icemelt.sph.air import air_rest_density
 from icemelt.thermal.conduction import harmonic_mean, pair_heat_flow
 from icemelt.thermal.phase import next_kind, temperature_of
 
@@ -28,21 +27,7 @@ class ThermalParams:
     melting_point: float
     refreezing: bool
     time_scale: float
-    conductivity: Tuple[float, float, float, float]     # by kind (W/(m K))
-    heat_capacity: Tuple[float, float, float, float]    # by kind (J/(kg K))
-    thermal_mass_factor: Tuple[float, float, float, float]
     air_theta: float                                      # eq. (5) (1/degC)
-
-    def diffusivity_limit(self, rest_density, kinds) -> float:
-        """Largest k_ij / (rho c)_i over pairs of the kinds present (m^2/s)."""
-        best = 0.0
-        for a in kinds:
-            rc = rest_density[a] * self.thermal_mass_factor[a] * self.heat_capacity[a]
-            for b in kinds:
-                ka, kb = self.conductivity[a], self.conductivity[b]
-                if ka > 0 and kb > 0:
-                    best = max(best, 2 * ka * kb / (ka + kb) / rc)
-        return best
 
 
 @ti.data_oriented
@@ -50,21 +35,13 @@ class HeatSolver:
     """Conduction and phase change over :class:`~icemelt.state.Particles`; uses the
     neighbour lists gathered by the density pass of the same step."""
 
-    def __init__(self, particles, grid, h: float, params: ThermalParams, rest_density):
+    def __init__(self, particles, grid, h: float, params: ThermalParams, materials, guard):
         self.P = particles
         self.grid = grid
         self.h = float(h)
         self.prm = params
-        self.k = ti.field(ti.f32, 4)
-        self.c = ti.field(ti.f32, 4)
-        self.rho0 = ti.field(ti.f32, 4)
-        self.tmf = ti.field(ti.f32, 4)
-        self.n_bad = ti.field(ti.i32, ())   # particles with a NaN/inf enthalpy (blow-up guard)
-        for i in range(4):
-            self.k[i] = params.conductivity[i]
-            self.c[i] = params.heat_capacity[i]
-            self.rho0[i] = rest_density[i]
-            self.tmf[i] = params.thermal_mass_factor[i]
+        self.mat = materials
+        self.guard = guard   # particles with a NaN/inf enthalpy go into guard.stats
         self._make_tasks()
 
     def _make_tasks(self):
@@ -86,7 +63,7 @@ class HeatSolver:
     def volume(self, i):
         """Rest volume m / rho0 of particle i (m^3); air's follows eq. (5)."""
         kind = self.P.model.kind[i]
-        rho0 = self.rho0[kind]
+        rho0 = self.mat.rho0[kind]
         if kind == KIND_AIR:
             rho0 = air_rest_density(rho0, self.P.state.T[i], self.prm.air_theta)
         return self.P.model.m[i] / rho0
@@ -95,7 +72,7 @@ class HeatSolver:
     def prepare(self, i):
         """Per-particle conduction inputs vth, kth of particle i, for its neighbours
         (called by the density pass, after the reorder and before conduction)."""
-        k = self.k[self.P.model.kind[i]]
+        k = self.mat.k[self.P.model.kind[i]]
         if self.P.model.flags[i] & FLAG_INSULATED:
             k = 0.0
         self.P.kth[i] = k
@@ -112,7 +89,7 @@ class HeatSolver:
                 kind = self.P.model.kind[i]
                 acc = HeatAcc(q=0.0, T=self.P.state.T[i], k=self.P.kth[i], vol=self.P.vth[i])
                 self.grid.for_each_neighbor(i, self.P.state.x, self._conduction_task, acc)
-                self.P.state.h[i] += (dt * scale) * acc.q / (self.P.model.m[i] * self.tmf[kind])
+                self.P.state.h[i] += (dt * scale) * acc.q / (self.P.model.m[i] * self.mat.tmf[kind])
 
     @ti.kernel
     def change_phase(self, n: ti.i32):
@@ -124,11 +101,11 @@ class HeatSolver:
                 kind = self.P.model.kind[i]
                 h = self.P.state.h[i]
                 if (ti.bit_cast(h, ti.i32) & 0x7F800000) == 0x7F800000:
-                    self.n_bad[None] += 1
+                    self.guard.count_bad_enthalpy()
                 new = next_kind(kind, h, L, self.prm.refreezing)
                 if new != kind:
                     self.P.model.kind[i] = new
                     if new == KIND_ICE:
                         self.P.state.v[i] = ti.Vector([0.0, 0.0, 0.0])
-                self.P.state.T[i] = temperature_of(new, h, self.c[KIND_ICE], self.c[KIND_WATER],
-                                                   self.c[new], L, tm, self.prm.refreezing)
+                self.P.state.T[i] = temperature_of(new, h, self.mat.c[KIND_ICE], self.mat.c[KIND_WATER],
+                                                   self.mat.c[new], L, tm, self.prm.refreezing)

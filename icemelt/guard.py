@@ -1,0 +1,91 @@
+"""The step's one host read: maxima for the next time step and the blow-up checks.
+
+Every stage that can see a bad state writes into one small i32 field, ``stats``; the
+solver reads it back once per step (:meth:`StepGuard.read`), which on a GPU is the
+step's only device-to-host round trip, and :meth:`StepGuard.check` turns what it
+holds into a :class:`SimulationBlowUp` (one message per cause, in a fixed order).
+
+Maxima are stored as float bits: for non-negative floats the integer order is the
+float order, and an integer atomic max is far cheaper than a float one on every
+backend (Metal and Vulkan have no f32 atomic max at all on some devices).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+import taichi as ti
+
+#: Slots of StepGuard.stats.
+A2_FLUID, V2_FLUID, BAD_FLUID, BAD_ENTHALPY, V2_RIGID, BAD_RIGID, ESCAPED_RIGID = range(7)
+N_SLOTS = 8
+
+
+class SimulationBlowUp(RuntimeError):
+    """The state went bad (NaN/inf, particles lost, dt collapsed)."""
+
+    def __init__(self, message: str, stage: str, frame: int, n_bad: int):
+        super().__init__(message)
+        self.stage, self.frame, self.n_bad = stage, frame, n_bad
+
+
+@dataclass(frozen=True)
+class StepReport:
+    """What one step's stats say: max |a| (m/s^2) and max |v| (m/s) of everything that
+    moves, and the counts of bad particles per cause."""
+
+    a_max: float
+    v_max: float
+    bad_fluid: int
+    bad_enthalpy: int
+    bad_rigid: int
+    escaped: int
+
+
+@ti.data_oriented
+class StepGuard:
+    """Owner of the per-step stats field; stages write it through the ``ti.func``s."""
+
+    def __init__(self):
+        self.stats = ti.field(ti.i32, N_SLOTS)
+
+    @ti.func
+    def max_bits(self, slot: ti.template(), value_sq):
+        """stats[slot] = max(stats[slot], bits of value_sq) (value_sq >= 0)."""
+        ti.atomic_max(self.stats[slot], ti.bit_cast(value_sq, ti.i32))
+
+    @ti.func
+    def count(self, slot: ti.template()):
+        ti.atomic_add(self.stats[slot], 1)
+
+    @ti.func
+    def count_bad_enthalpy(self):
+        ti.atomic_add(self.stats[BAD_ENTHALPY], 1)
+
+    def read(self) -> StepReport:
+        """Copy the stats to the host (the step's one read) as a :class:`StepReport`."""
+        raw = self.stats.to_numpy().astype(np.int32)
+        sq = raw.view(np.float32)
+        v2 = max(sq[V2_FLUID], sq[V2_RIGID])   # float32, as the particles' speeds
+        return StepReport(a_max=float(np.sqrt(sq[A2_FLUID])), v_max=float(np.sqrt(v2)),
+                          bad_fluid=int(raw[BAD_FLUID]), bad_enthalpy=int(raw[BAD_ENTHALPY]),
+                          bad_rigid=int(raw[BAD_RIGID]), escaped=int(raw[ESCAPED_RIGID]))
+
+    @staticmethod
+    def check(r: StepReport, frame: int, step: int) -> None:
+        """Raise :class:`SimulationBlowUp` for the first bad thing ``r`` shows: a NaN/inf
+        enthalpy (stage phase), ice that left the domain (stage rigid), a NaN/inf
+        position or velocity (stage integrate)."""
+        if r.bad_enthalpy:
+            raise SimulationBlowUp(
+                f"blow-up in stage 'phase' at frame {frame}, step {step}: "
+                f"{r.bad_enthalpy} particles with a NaN/inf enthalpy", "phase", frame,
+                r.bad_enthalpy)
+        n_bad = r.bad_fluid + r.bad_rigid
+        if r.escaped and not n_bad:
+            raise SimulationBlowUp(
+                f"blow-up in stage 'rigid' at frame {frame}, step {step}: "
+                f"{r.escaped} ice particles left the domain (a rigid body passed "
+                f"through a wall)", "rigid", frame, r.escaped)
+        if n_bad:
+            raise SimulationBlowUp(
+                f"blow-up in stage 'integrate' at frame {frame}, step {step}: "
+                f"{n_bad} particles with NaN/inf position or velocity", "integrate", frame, n_bad)

@@ -1,0 +1,85 @@
+"""The per-kind materials table that every stage reads (SPH, heat, emitters, diagnostics).
+
+One row per particle kind (index ``KIND_*`` of :mod:`icemelt.state`), SI units:
+
+  rest_density         kg/m^3   rest density in the momentum equation; air's is
+                                ``air.mass_scale`` times its physical density (the
+                                paper's heavier air particles, see docs/model.md)
+  viscosity            Pa s     effective dynamic viscosity: physical plus Monaghan's
+                                artificial term (:func:`icemelt.sph.viscosity.effective_viscosity`)
+  conductivity         W/(m K)
+  heat_capacity        J/(kg K)
+  thermal_mass_factor  -        thermal mass / momentum mass: 1, except 1 / mass_scale for air
+
+:class:`MaterialTable` is the host copy (decided by the model builder, stored in the
+model); :class:`MaterialFields` is the same table on the device, allocated once per
+simulation. Stages index it by a particle's kind instead of keeping copies of their own.
+"""
+from dataclasses import dataclass
+from typing import Sequence, Tuple
+
+import taichi as ti
+
+from icemelt.sph.viscosity import effective_viscosity
+from icemelt.state import KIND_AIR, KIND_NAMES
+
+Row = Tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class MaterialTable:
+    """Per-kind constants (see the module docstring), tuples indexed by ``KIND_*``."""
+
+    rest_density: Row
+    viscosity: Row
+    conductivity: Row
+    heat_capacity: Row
+    thermal_mass_factor: Row
+
+    @classmethod
+    def from_scene(cls, scene, sound_speed: float) -> "MaterialTable":
+        """The table of ``scene`` (a validated Scene) for SPH of sound speed c0 (m/s)."""
+        mats = scene.materials
+        scale = tuple(float(scene.air.mass_scale) if k == KIND_AIR else 1.0
+                      for k in range(len(KIND_NAMES)))
+        rest = tuple(float(getattr(mats, name).density) * f for name, f in zip(KIND_NAMES, scale))
+        alpha = float(scene.sph.artificial_viscosity)
+        s = float(scene.spacing)
+        visc = tuple(effective_viscosity(getattr(mats, name).viscosity, r, alpha, sound_speed, s)
+                     for name, r in zip(KIND_NAMES, rest))
+        return cls(rest_density=rest, viscosity=visc,
+                   conductivity=tuple(float(getattr(mats, k).conductivity) for k in KIND_NAMES),
+                   heat_capacity=tuple(float(getattr(mats, k).heat_capacity) for k in KIND_NAMES),
+                   thermal_mass_factor=tuple(1.0 / f for f in scale))
+
+    def diffusivity_limit(self, kinds: Sequence[int], time_scale: float = 1.0) -> float:
+        """Largest k_ij / (rho c)_i over pairs of the ``kinds`` present, times
+        ``time_scale`` (m^2/s); k_ij the harmonic mean of the pair."""
+        best = 0.0
+        for a in kinds:
+            rc = self.rest_density[a] * self.thermal_mass_factor[a] * self.heat_capacity[a]
+            for b in kinds:
+                ka, kb = self.conductivity[a], self.conductivity[b]
+                if ka > 0 and kb > 0:
+                    best = max(best, 2 * ka * kb / (ka + kb) / rc)
+        return best * time_scale
+
+
+@ti.data_oriented
+class MaterialFields:
+    """:class:`MaterialTable` on the device: f32 fields of one entry per kind."""
+
+    def __init__(self, table: MaterialTable):
+        n = len(KIND_NAMES)
+        self.table = table
+        self.rho0 = ti.field(ti.f32, n)   # rest density (kg/m^3)
+        self.mu = ti.field(ti.f32, n)     # effective viscosity (Pa s)
+        self.k = ti.field(ti.f32, n)      # conductivity (W/(m K))
+        self.c = ti.field(ti.f32, n)      # heat capacity (J/(kg K))
+        self.tmf = ti.field(ti.f32, n)    # thermal-mass factor (-)
+        for i in range(n):
+            self.rho0[i] = table.rest_density[i]
+            self.mu[i] = table.viscosity[i]
+            self.k[i] = table.conductivity[i]
+            self.c[i] = table.heat_capacity[i]
+            self.tmf[i] = table.thermal_mass_factor[i]

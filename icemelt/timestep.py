@@ -1,0 +1,50 @@
+"""Time-step limits of DESIGN.md stage 9 (Monaghan 1992; Morris et al. 1997).
+
+The step is the smallest of: the CFL limit cfl s / (c0 + v_max), the force limit
+0.25 sqrt(s / a_max), the viscous limit 0.125 s^2 / nu_max, the heat-diffusion
+limit HEAT_DT_COEFF s^2 / alpha and ``time.max_dt``, with s the spacing (=
+smoothing length) and alpha the largest pair diffusivity times heat.time_scale;
+with rigid ice also 0.1 sqrt(m_p / k) of the contact springs.
+"""
+import math
+from dataclasses import dataclass
+
+from icemelt.state import KIND_AIR, KIND_WATER
+
+#: Heat-diffusion step limit dt <= HEAT_DT_COEFF s^2 / alpha. The explicit conduction
+#: scheme's fastest (checkerboard) mode on the lattice decays at 5.8 alpha / s^2, so
+#: stability ends at 0.34; 0.25 keeps a margin.
+HEAT_DT_COEFF = 0.25
+
+
+@dataclass
+class StepLimits:
+    """Time-step limits (s): CFL (sound + flow), force, viscous, heat, rigid contact;
+    ``dt`` the smallest."""
+
+    cfl: float
+    force: float
+    viscous: float
+    heat: float
+    dt: float
+    contact: float = math.inf
+
+
+def step_limits(params, materials, scene, alpha_heat: float, a_max: float, v_max: float,
+                rigid=None) -> StepLimits:
+    """The limits of the module docstring for SPH ``params`` (SPHParams), the
+    ``materials`` table, max |a| (m/s^2) and max |v| (m/s) of the last step and the
+    rigid contact parameters (RigidParams or None). With sph.frozen only the heat
+    limit and heat.max_dt apply."""
+    s = params.spacing
+    heat = HEAT_DT_COEFF * s * s / alpha_heat if alpha_heat > 0 else math.inf
+    if scene.sph.frozen:
+        return StepLimits(cfl=math.inf, force=math.inf, viscous=math.inf, heat=heat,
+                          dt=min(scene.heat.max_dt, heat))
+    nu = max(materials.viscosity[k] / materials.rest_density[k] for k in (KIND_WATER, KIND_AIR))
+    cfl = scene.time.cfl * s / (params.sound_speed + v_max)
+    force = 0.25 * math.sqrt(s / a_max) if a_max > 0 else math.inf
+    viscous = 0.125 * s * s / nu if nu > 0 else math.inf
+    contact = rigid.dt_limit if rigid is not None else math.inf
+    return StepLimits(cfl=cfl, force=force, viscous=viscous, heat=heat, contact=contact,
+                      dt=min(scene.time.max_dt, cfl, force, viscous, heat, contact))
