@@ -9,28 +9,23 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import logging
 import math
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import List, Optional, Sequence
 
 from icemelt import __version__, runtime
-from icemelt.io import RunDir, RunDirError, frame_record
+from icemelt.io import RunDir, RunDirError
 from icemelt.io.run_dir import SCENE_FILE
-from icemelt.scene import SceneError, load_scene, resolved_yaml
+from icemelt.run import MESH_EXPORTS, PARTICLE_FORMATS
+from icemelt.scene import SceneError, load_scene, with_overrides
 
 log = logging.getLogger(__name__)
 
 EXIT_OK, EXIT_IO, EXIT_USAGE, EXIT_BLOWUP, EXIT_INTERRUPT = 0, 1, 2, 3, 130
-#: --export names: particle files (npz, ply = particle PLY point cloud) and surface
-#: meshes per kind (mesh-ply, obj); see docs/cli.md.
-PARTICLE_FORMATS = ("npz", "ply")
-MESH_EXPORTS = ("mesh-ply", "obj")
 EXPORT_FORMATS = PARTICLE_FORMATS + MESH_EXPORTS
 RENDER_CHOICES = ("path", "raster", "none")
 MAX_FRAMES = 1_000_000  # as scene.time.frames allows
@@ -107,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="continue the run in RUN_DIR from its checkpoint.npz, with its "
                           "scene.yaml, up to the scene's frame count (or --frames N in all)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--profile", action="store_true",
+                     help="synchronise the device after every solver stage, so the seconds "
+                          "per stage in log.jsonl are exact on a GPU (slower)")
     run.set_defaults(func=cmd_run)
 
     check = sub.add_parser("check", parents=[common],
@@ -182,20 +180,11 @@ def _with_overrides(loaded, frames: Optional[int], out: Optional[str],
                     export: Optional[List[str]], render: Optional[str] = None,
                     checkpoint_every: Optional[int] = None):
     """``loaded`` with the command line's --frames/--out/--export/--render/--checkpoint-every
-    written into the scene, so scene.yaml records what was run."""
-    scene = loaded.scene
-    time_cfg = scene.time if frames is None else scene.time.model_copy(update={"frames": frames})
-    upd = {}
-    if out is not None:
-        upd["dir"] = str(out)
-    if export is not None:
-        upd["export"] = list(export)
-    if checkpoint_every is not None:
-        upd["checkpoint_every"] = int(checkpoint_every)
-    output = scene.output.model_copy(update=upd) if upd else scene.output
-    render_cfg = scene.render if render is None else scene.render.model_copy(update={"mode": render})
-    scene = scene.model_copy(update={"time": time_cfg, "output": output, "render": render_cfg})
-    return dataclasses.replace(loaded, scene=scene)
+    written into the scene and validated like the file, so scene.yaml records what was run."""
+    return with_overrides(loaded, {
+        "time.frames": frames, "output.dir": None if out is None else str(out),
+        "output.export": None if export is None else list(export), "render.mode": render,
+        "output.checkpoint_every": checkpoint_every}, source="command line")
 
 
 def _load(scene_arg: Optional[str]):
@@ -205,11 +194,6 @@ def _load(scene_arg: Optional[str]):
     if not path.is_file():
         raise UsageError(f"no SCENE given and the default scene {str(path)!r} does not exist")
     return load_scene(path)
-
-
-def _written(run_dir: RunDir, logged: int, last: Optional[int]) -> str:
-    parts = f"particles up to frame {last}" if last is not None else "no particle files"
-    return f"{run_dir.root} holds the log up to frame {logged} and {parts}"
 
 
 # ---------------------------------------------------------------------- commands
@@ -254,40 +238,6 @@ def cmd_bench(args) -> int:
     return EXIT_OK
 
 
-class _StopOnSigint:
-    """While active, a first Ctrl-C (SIGINT) only sets :attr:`requested`, so the run can
-    finish its frame and save a checkpoint; a second one interrupts at once. The
-    previous handler is restored on exit. Outside the main thread it does nothing."""
-
-    def __init__(self):
-        self.requested = False
-        self._old = None
-
-    def _handle(self, signum, frame):
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-
-    def __enter__(self) -> "_StopOnSigint":
-        if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
-            self._old = None
-
-
-def _numbered(folder: Path, suffix: Optional[str], up_to: int) -> List[Path]:
-    """Files NNNNN<suffix> in ``folder`` with NNNNN <= up_to, in frame order."""
-    if not folder.is_dir():
-        return []
-    found = [p for p in folder.iterdir() if p.stem.isdigit() and len(p.stem) >= 5
-             and (suffix is None or p.suffix == suffix) and int(p.stem) <= up_to]
-    return sorted(found, key=lambda p: (int(p.stem), p.suffix))
-
-
 def _resume_hint(run_dir: RunDir) -> str:
     return f"resume with: icemelt run --resume {run_dir.root}"
 
@@ -309,13 +259,15 @@ def _prepare_resume(args):
     return loaded, run_dir, state
 
 
+def _blowup_line(e) -> str:
+    return (f"icemelt: error: {' '.join(str(e).split())} [stage {e.stage}, frame {e.frame}, "
+            f"{e.n_bad} bad particles]")
+
+
 def cmd_run(args) -> int:
     from tqdm import tqdm
 
-    from icemelt.io.checkpoint import CheckpointError, write_checkpoint
-    from icemelt.render import FrameOutputs, remove_stale_outputs
-    from icemelt.render.frames import FRAMES_DIR
-    from icemelt.solver import Simulation, SimulationBlowUp, plan
+    from icemelt.run import Run, StopSignals
 
     resume = args.resume is not None
     if resume:
@@ -327,105 +279,48 @@ def cmd_run(args) -> int:
     scene = loaded.scene
     if run_dir is None:
         run_dir = RunDir.for_scene(scene.output.dir, loaded.name)
-    n_frames, every = scene.time.n_frames, scene.output.every
+    n_frames = scene.time.n_frames
     if resume and int(state["frame"]) >= n_frames:
         print(f"icemelt: {run_dir.root} is already at frame {int(state['frame'])} of "
               f"{n_frames}; nothing to do (use --frames N for more)")
         return EXIT_OK
     info = _start_taichi(args.arch)
-    sim = Simulation(loaded, plan(loaded))
-    if resume:
-        try:
-            sim.load_state_dict(state)
-        except (ValueError, KeyError) as e:
-            raise CheckpointError(f"{run_dir.checkpoint}: does not fit {run_dir.scene_yaml} "
-                                  f"({' '.join(str(e).split())})") from None
-    outputs = FrameOutputs(loaded, run_dir.root, render=scene.render.mode,
-                           mesh_formats=[f for f in loaded.scene.output.export if f in MESH_EXPORTS])
-    formats = [f for f in scene.output.export if f in PARTICLE_FORMATS]
-    ckpt_every = scene.output.checkpoint_every
-    if resume:
-        start = sim.frame
-        run_dir.truncate_log(start)
-        run_dir.remove_particles_after(start)
-        run_dir.write_scene(resolved_yaml(loaded))
-        if outputs.renderer is not None:  # video.mp4 of the whole run, earlier pictures too
-            outputs.pngs = _numbered(run_dir.root / FRAMES_DIR, ".png", start)
-        parts = _numbered(run_dir.particles, None, start)
-        last = int(parts[-1].stem) if parts else None
-        log.info("resuming %s from frame %d (t = %.4g s)", run_dir.root, start, sim.time)
-    else:
-        run_dir.create()
-        remove_stale_outputs(run_dir.root)
-        run_dir.write_scene(resolved_yaml(loaded))
-        arrays = sim.particles.to_numpy()
-        last = 0 if run_dir.write_particles(0, arrays, sim.time, formats) else None
-        if outputs.active:
-            outputs.write(0, arrays)
-        write_checkpoint(run_dir.checkpoint, sim.state_dict())
-    ckpt_frame = sim.frame
+    run = Run(loaded, run_dir, state=state, profile=args.profile)
+    sim = run.sim
+    run.open()
     log.info("running %s on %s: frames %d..%d, %d particles -> %s", loaded.name, info.arch,
              sim.frame + 1, n_frames, sim.n, run_dir.root)
-
-    logged = sim.frame
-    sim.timers.reset()
     bar = tqdm(total=n_frames, initial=sim.frame, desc=loaded.name, unit="frame",
                file=sys.stderr, disable=True if args.quiet else None, dynamic_ncols=True)
-    t_start = time.perf_counter()
-    steps0 = sim.steps
-    frames0 = sim.frame
-    stop = _StopOnSigint()
+
+    def progress(p):
+        bar.set_postfix_str(f"t={p.time:.3f} s, {p.n_particles} particles, "
+                            f"{p.steps_per_s:.0f} steps/s", refresh=False)
+        bar.update(1)
+
     try:
-        with stop, run_dir.open_log(append=resume) as frame_log:
-            while sim.frame < n_frames and not stop.requested:
-                t0 = time.perf_counter()
-                steps = sim.advance_frame()
-                diag = sim.diagnostics()
-                stages = sim.timers.reset()
-                t_out = time.perf_counter()
-                if (formats or outputs.active) and sim.frame % every == 0:
-                    arrays = sim.particles.to_numpy()
-                    if formats:
-                        run_dir.write_particles(sim.frame, arrays, sim.time, formats)
-                        last = sim.frame
-                    outputs.write(sim.frame, arrays)  # frames/NNNNN.png, meshes/
-                if sim.frame % ckpt_every == 0 or sim.frame == n_frames or stop.requested:
-                    write_checkpoint(run_dir.checkpoint, sim.state_dict())
-                    ckpt_frame = sim.frame
-                now = time.perf_counter()
-                stages["output"] = now - t_out
-                frame_log.write(frame_record(
-                    frame=sim.frame, time=sim.time, dt=sim.dt, steps=steps,
-                    total_steps=sim.steps, diagnostics=diag, stages=stages, wall_time=now - t0))
-                logged = sim.frame
-                rate = (sim.steps - steps0) / max(now - t_start, 1e-9)
-                bar.set_postfix_str(f"t={sim.time:.3f} s, {sim.n} particles, {rate:.0f} steps/s",
-                                    refresh=False)
-                bar.update(1)
-    except SimulationBlowUp as e:
-        bar.close()
-        print(f"icemelt: error: {' '.join(str(e).split())} [stage {e.stage}, frame {e.frame}, "
-              f"{e.n_bad} bad particles]; last good checkpoint {run_dir.checkpoint} (frame "
-              f"{ckpt_frame}); {_written(run_dir, logged, last)}", file=sys.stderr)
-        return EXIT_BLOWUP
+        with StopSignals() as stop:
+            res = run.run(progress, stop)
     except KeyboardInterrupt:
         bar.close()
-        print(f"icemelt: interrupted at frame {sim.frame}; {_written(run_dir, logged, last)}; "
-              f"checkpoint of frame {ckpt_frame}; {_resume_hint(run_dir)}", file=sys.stderr)
+        print(f"icemelt: interrupted at frame {sim.frame}; {run.written_summary()}; "
+              f"checkpoint of frame {run.written.checkpoint_frame}; {_resume_hint(run_dir)}",
+              file=sys.stderr)
         return EXIT_INTERRUPT
     bar.close()
-    if stop.requested:
-        print(f"icemelt: interrupted after frame {sim.frame} of {n_frames}, checkpoint saved; "
-              f"{_resume_hint(run_dir)}", file=sys.stderr)
-        return EXIT_INTERRUPT
-    outputs.finish(scene.time.fps / every)  # video.mp4 when more than one picture
-    wall = time.perf_counter() - t_start
+    if res.status == "blowup":
+        print(f"{_blowup_line(res.error)}; last good checkpoint {run_dir.checkpoint} (frame "
+              f"{run.written.checkpoint_frame}); {run.written_summary()}", file=sys.stderr)
+        return EXIT_BLOWUP
+    if res.status == "interrupted":
+        name = signal.Signals(res.signum).name if res.signum else "signal"
+        print(f"icemelt: interrupted after frame {sim.frame} of {n_frames}, checkpoint saved "
+              f"({name}); {_resume_hint(run_dir)}", file=sys.stderr)
+        return 128 + int(res.signum or 2)
     n_moving = sim.built.counts["water"] + sim.built.counts["air"]
-    steps = sim.steps - steps0
-    done = sim.frame - frames0
-    print(f"icemelt: {done} frame{'s' if done != 1 else ''} ({sim.time:.4g} s simulated), "
-          f"{steps} steps, "
-          f"{wall:.2f} s wall, {n_moving * steps / max(wall, 1e-9):.3g} particle-steps/s "
+    print(f"icemelt: {res.frames} frame{'s' if res.frames != 1 else ''} ({sim.time:.4g} s "
+          f"simulated), {res.steps} steps, {res.wall:.2f} s wall, "
+          f"{n_moving * res.steps / max(res.wall, 1e-9):.3g} particle-steps/s "
           f"({n_moving} moving particles)")
     print(f"output: {run_dir.root}")
     return EXIT_OK
@@ -483,8 +378,7 @@ def cmd_view(args) -> int:
         else:
             viewer.run()
     except SimulationBlowUp as e:
-        print(f"icemelt: error: {' '.join(str(e).split())} [stage {e.stage}, frame {e.frame}, "
-              f"{e.n_bad} bad particles]", file=sys.stderr)
+        print(_blowup_line(e), file=sys.stderr)
         return EXIT_BLOWUP
     finally:
         viewer.close()

@@ -139,16 +139,15 @@ def domain_bounds(scene) -> Tuple[np.ndarray, np.ndarray]:
     return np.asarray(scene.domain.lo, np.float64), np.asarray(scene.domain.hi, np.float64)
 
 
-def static_meshes(loaded) -> List[Tuple[object, str]]:
+def static_meshes(loaded, meshes: Optional[Sequence] = None) -> List[Tuple[object, str]]:
     """(trimesh.Trimesh, "solid") for every solid object of the scene, in world
-    coordinates (solids do not move, so they are built once per run)."""
-    from icemelt.builder import object_mesh
+    coordinates (solids do not move, so they are built once per run). ``meshes``: the
+    objects' world meshes as the model builder loaded them (loaded here if None)."""
+    if meshes is None:
+        from icemelt.builder import object_meshes
 
-    out = []
-    for obj, path in zip(loaded.scene.objects, loaded.mesh_paths()):
-        if obj.kind == "solid":
-            out.append((object_mesh(obj, path), "solid"))
-    return out
+        meshes = object_meshes(loaded)
+    return [(m, "solid") for obj, m in zip(loaded.scene.objects, meshes) if obj.kind == "solid"]
 
 
 def with_overrides(render, spp: Optional[int] = None,
@@ -180,7 +179,7 @@ class FrameRenderer:
     ``spp``/``resolution`` overriding it."""
 
     def __init__(self, loaded, mode: str, *, spp: Optional[int] = None,
-                 resolution: Optional[Sequence[int]] = None):
+                 resolution: Optional[Sequence[int]] = None, meshes: Optional[Sequence] = None):
         if mode not in ("path", "raster"):
             raise RenderError(f"unknown render mode {mode!r}; choose path or raster")
         self.loaded = loaded
@@ -198,7 +197,7 @@ class FrameRenderer:
                 self.tracer = PathTracer(self.settings, bounds=bounds, resolve=loaded.resolve)
             except SkyError as err:
                 raise RenderError(str(err)) from None
-            self._static = static_meshes(loaded)
+            self._static = static_meshes(loaded, meshes)
             self.last_build = None
         else:
             from icemelt.render.raster import Rasterizer
@@ -240,7 +239,7 @@ class FrameOutputs:
 
     def __init__(self, loaded, run_root, *, render: str = "none",
                  mesh_formats: Iterable[str] = (), spp: Optional[int] = None,
-                 resolution: Optional[Sequence[int]] = None):
+                 resolution: Optional[Sequence[int]] = None, model=None):
         if render not in RENDER_MODES:
             raise RenderError(f"unknown render mode {render!r}; choose {', '.join(RENDER_MODES)}")
         self.root = Path(run_root)
@@ -250,7 +249,8 @@ class FrameOutputs:
             raise RenderError(f"unknown mesh format {bad[0]!r}; choose {', '.join(MESH_FORMATS)}")
         self.loaded = loaded
         self.renderer = None if render == "none" else FrameRenderer(
-            loaded, render, spp=spp, resolution=resolution)
+            loaded, render, spp=spp, resolution=resolution,
+            meshes=model.object_meshes if model is not None else None)
         if self.mesh_formats:
             self._mesh_path, self._write_mesh = _mesh_io()
             self._surfaces_by_kind = _surfaces_api()

@@ -128,17 +128,14 @@ class Viewer:
 
     def __init__(self, loaded, resolution: Sequence[int] = (960, 540), show_window: bool = True,
                  particle_radius: Optional[float] = None):
-        from icemelt.solver import Simulation, plan
+        from icemelt.run import Run
 
         self.loaded = loaded
         self.scene = loaded.scene
-        self.sim = Simulation(loaded, plan(loaded))
+        self.run_loop = Run(loaded)   # the library's run loop, writing nothing
+        self.sim = self.run_loop.sim
         self._initial = self.sim.state_dict()
         self._emitters = self.sim.emitters
-        self._emitter_lo0 = self._emitter_hi0 = None
-        if self._emitters is not None and self._emitters.n_em:
-            self._emitter_lo0 = np.asarray(self._emitters.lo[0].to_numpy(), np.float64)
-            self._emitter_hi0 = np.asarray(self._emitters.hi[0].to_numpy(), np.float64)
         self.resolution = (int(resolution[0]), int(resolution[1]))
         self.radius = float(particle_radius or 0.4 * self.scene.spacing)
         self.paused = False
@@ -195,39 +192,32 @@ class Viewer:
         if self._emitters is None:
             return
         self.emitters_on = bool(on)
-        self.sim.emitters = self._emitters if on else None
+        self._emitters.set_enabled(on)
 
     def emitter_position(self) -> Optional[np.ndarray]:
         """Centre of the first emitter's region (m), or None without emitters."""
         if not self.n_emitters:
             return None
-        em = self._emitters
-        lo = np.asarray(em.lo[0].to_numpy(), np.float64)
-        return lo if int(em.shape[0]) == 1 else 0.5 * (lo + np.asarray(em.hi[0].to_numpy()))
+        return self._emitters.position(0)
 
     def move_emitter(self, delta: Sequence[float]) -> None:
         """Shift the first emitter's region by ``delta`` (m)."""
         if not self.n_emitters:
             return
-        em = self._emitters
-        d = np.asarray(delta, np.float64)
-        em.lo[0] = tuple(np.asarray(em.lo[0].to_numpy(), np.float64) + d)
-        if int(em.shape[0]) == 0:  # a box moves both corners; a sphere keeps its radius
-            em.hi[0] = tuple(np.asarray(em.hi[0].to_numpy(), np.float64) + d)
+        self._emitters.move(delta, 0)
 
     def reset(self) -> None:
         """Back to the scene's initial state (emitters back in place, switched on)."""
         self.sim.load_state_dict(self._initial)
-        if self._emitter_lo0 is not None:
-            self._emitters.lo[0] = tuple(self._emitter_lo0)
-            self._emitters.hi[0] = tuple(self._emitter_hi0)
+        if self._emitters is not None:
+            self._emitters.restore()
         self.set_emitters(True)
         self.diag = self.sim.diagnostics()
 
     def advance(self) -> int:
         """Simulate one output frame; returns its steps (raises SimulationBlowUp)."""
         t0 = time.perf_counter()
-        n = self.sim.advance_frame()
+        n = self.run_loop.advance()
         self.steps_per_s = n / max(time.perf_counter() - t0, 1e-9)
         self.diag = self.sim.diagnostics()
         return n

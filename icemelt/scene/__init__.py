@@ -11,6 +11,7 @@ from icemelt.scene.load import (
     resolved_scene,
     resolved_yaml,
     scene_from_dict,
+    with_overrides,
 )
 from icemelt.scene.schema import Scene
 
@@ -22,4 +23,5 @@ __all__ = [
     "resolved_scene",
     "resolved_yaml",
     "scene_from_dict",
+    "with_overrides",
 ]

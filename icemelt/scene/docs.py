@@ -19,7 +19,7 @@ from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 from pydantic_core import PydanticUndefined
 
-from icemelt.scene.load import _is_model, _is_union, _unwrap
+from icemelt.scene.errors import _is_model, _is_union, _unwrap
 from icemelt.scene.schema import Scene
 
 #: A small scene that loads as is (no mesh file needed); shown in the reference.

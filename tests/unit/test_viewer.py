@@ -101,7 +101,7 @@ def test_keys_pause_step_reset_colour_emitters(tmp_path, vulkan):
         v.press("Up")
         np.testing.assert_allclose(v.emitter_position() - p0, (0.04, 0.04, 0), atol=1e-6)
         v.press("e")
-        assert not v.emitters_on and v.sim.emitters is None
+        assert not v.emitters_on and not v.sim.emitters.enabled   # the stage skips them
         v.press("m")
         assert v.surfaces
         v.draw()  # surfaces drawn from marching cubes
