@@ -27,11 +27,12 @@ from icemelt.scene import SceneError, load_scene, resolved_yaml
 log = logging.getLogger(__name__)
 
 EXIT_OK, EXIT_IO, EXIT_USAGE, EXIT_BLOWUP, EXIT_INTERRUPT = 0, 1, 2, 3, 130
-#: --export names: particle files (npz, ply = particle PLY point cloud) and surface
-#: meshes per kind (mesh-ply, obj); see docs/cli.md.
+#: --export names: particle files (npz, ply = particle PLY point cloud), surface
+#: meshes per kind (mesh-ply, obj) and files for other tools (usd, vtk); see docs/cli.md.
 PARTICLE_FORMATS = ("npz", "ply")
 MESH_EXPORTS = ("mesh-ply", "obj")
-EXPORT_FORMATS = PARTICLE_FORMATS + MESH_EXPORTS
+INTEROP_EXPORTS = ("usd", "vtk")
+EXPORT_FORMATS = PARTICLE_FORMATS + MESH_EXPORTS + INTEROP_EXPORTS
 RENDER_CHOICES = ("path", "raster", "none")
 MAX_FRAMES = 1_000_000  # as scene.time.frames allows
 _CPU_ARCHES = ("x64", "arm64")
@@ -74,6 +75,15 @@ def _export(text: str) -> List[str]:
     return list(dict.fromkeys(names))
 
 
+def _interop(text: str) -> List[str]:
+    names = [w.strip().lower() for w in text.split(",") if w.strip()]
+    bad = [w for w in names if w not in INTEROP_EXPORTS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown format {(bad or [text])[0]!r} (choose from {', '.join(INTEROP_EXPORTS)})")
+    return list(dict.fromkeys(names))
+
+
 def build_parser() -> argparse.ArgumentParser:
     common = _Parser(add_help=False)
     common.add_argument("--arch", choices=(runtime.AUTO,) + runtime.ARCHES, default=runtime.AUTO,
@@ -95,7 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "(default: the scene's output.dir)")
     run.add_argument("--export", type=_export, metavar="FMT[,FMT]",
                      help="files per frame: npz, ply (particles), mesh-ply, obj (surface "
-                          "meshes per kind), comma-separated (default: the scene's output.export)")
+                          "meshes per kind), usd (run.usdc stage), vtk (ParaView series), "
+                          "comma-separated (default: the scene's output.export)")
     run.add_argument("--render", choices=RENDER_CHOICES, default=None,
                      help="pictures per frame into frames/NNNNN.png and video.mp4: path "
                           "(path tracer), raster (GGUI preview) or none (default: the "
@@ -128,6 +139,16 @@ def build_parser() -> argparse.ArgumentParser:
                         help="path (path tracer) or raster (GGUI preview) (default: the "
                              "run's render.mode, path when that is none)")
     render.set_defaults(func=cmd_render)
+
+    export = sub.add_parser("export", parents=[common],
+                            help="write USD or VTK files of a finished run, without simulating",
+                            description="Write RUN_DIR/run.usdc (usd) or RUN_DIR/particles.pvd "
+                            "and vtk/NNNNN.vtp (vtk) from RUN_DIR/particles/NNNNN.npz and "
+                            "RUN_DIR/scene.yaml.")
+    export.add_argument("run_dir", metavar="RUN_DIR", help="run folder written by icemelt run")
+    export.add_argument("--format", type=_interop, required=True, metavar="FMT[,FMT]",
+                        help="usd, vtk or both, comma-separated")
+    export.set_defaults(func=cmd_export)
 
     view = sub.add_parser("view", parents=[common], help="watch a scene in an interactive window",
                           description="Simulate SCENE in a Taichi GGUI window: mouse orbits, "
@@ -341,7 +362,9 @@ def cmd_run(args) -> int:
             raise CheckpointError(f"{run_dir.checkpoint}: does not fit {run_dir.scene_yaml} "
                                   f"({' '.join(str(e).split())})") from None
     outputs = FrameOutputs(loaded, run_dir.root, render=scene.render.mode,
-                           mesh_formats=[f for f in loaded.scene.output.export if f in MESH_EXPORTS])
+                           mesh_formats=[f for f in loaded.scene.output.export if f in MESH_EXPORTS],
+                           exports=[f for f in scene.output.export if f in INTEROP_EXPORTS],
+                           resume_frame=sim.frame if resume else None)
     formats = [f for f in scene.output.export if f in PARTICLE_FORMATS]
     ckpt_every = scene.output.checkpoint_every
     if resume:
@@ -446,6 +469,23 @@ def cmd_render(args) -> int:
     return EXIT_OK
 
 
+def cmd_export(args) -> int:
+    from icemelt.io.interop import check_formats, export_run
+    from icemelt.render.frames import load_run
+
+    check_formats(args.format)
+    load_run(args.run_dir)  # a bad RUN_DIR fails before Taichi starts
+    if "usd" in args.format:  # surfaces are marching cubes in Taichi
+        _start_taichi(args.arch)
+    t0 = time.perf_counter()
+    res = export_run(args.run_dir, args.format)
+    n = len(res.frames)
+    print(f"icemelt: exported {n} frame{'s' if n != 1 else ''} ({', '.join(res.files)}) in "
+          f"{time.perf_counter() - t0:.2f} s")
+    print(f"output: {', '.join(str(p) for p in res.files.values())}")
+    return EXIT_OK
+
+
 def cmd_plot(args) -> int:
     from icemelt.io.plots import plot_run
 
@@ -514,10 +554,11 @@ def _user_errors() -> tuple:
     """Exceptions that mean bad input: one line on stderr, exit 2, no traceback."""
     from icemelt.geometry.meshio import MeshError
     from icemelt.io.checkpoint import CheckpointError
+    from icemelt.io.interop import ExportError
     from icemelt.render import RenderError
 
     return (UsageError, SceneError, MeshError, runtime.BackendUnavailable, RunDirError,
-            RenderError, CheckpointError)
+            RenderError, CheckpointError, ExportError)
 
 
 def _fail(err, code: int = EXIT_USAGE) -> int:

@@ -124,5 +124,5 @@ class Particles:
             "m": self.model.m.to_numpy(), "kind": self.model.kind.to_numpy(),
             "obj": self.model.obj.to_numpy(), "rho": self.rho.to_numpy(),
             "p": self.p.to_numpy(), "h": self.state.h.to_numpy(), "T": self.state.T.to_numpy(),
-            "flags": self.model.flags.to_numpy(),
+            "flags": self.model.flags.to_numpy(), "body": self.model.body.to_numpy(),
         }

@@ -9,7 +9,8 @@ npz arrays (N = particles written):
   x (N, 3) float32 m, v (N, 3) float32 m/s, kind (N,) int32 (index into
   ``kind_names``), obj (N,) int32 scene object index, rho (N,) float32 kg/m^3,
   p (N,) float32 Pa, T (N,) float32 degC, h (N,) float32 J/kg (specific enthalpy from
-  ice at the melting point), time () float64 s, frame () int64, kind_names (4,) str.
+  ice at the melting point), body (N,) int32 rigid ice body (-1 for none; files of
+  older runs lack it), time () float64 s, frame () int64, kind_names (4,) str.
 
 PLY: ``binary_little_endian 1.0``, one ``vertex`` element with
   float x y z (m), float vx vy vz (m/s), uchar kind, int obj;
@@ -28,6 +29,8 @@ from icemelt.state import KIND_NAMES
 
 #: Arrays copied from ``Particles.to_numpy()`` into a frame file.
 NPZ_FIELDS = ("x", "v", "kind", "obj", "rho", "p", "T", "h")
+#: Copied too when present (``Particles.to_numpy()`` has them).
+OPTIONAL_FIELDS = ("body",)
 
 PLY_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
                       ("vx", "<f4"), ("vy", "<f4"), ("vz", "<f4"),
@@ -42,7 +45,8 @@ _PLY_NUMPY = {"float": "<f4", "float32": "<f4", "uchar": "u1", "uint8": "u1",
 def without_walls(arrays: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
     """The frame fields of ``arrays`` (as from ``Particles.to_numpy()``), walls removed."""
     keep = np.asarray(arrays["obj"]) >= 0
-    return {k: np.ascontiguousarray(np.asarray(arrays[k])[keep]) for k in NPZ_FIELDS}
+    names = NPZ_FIELDS + tuple(k for k in OPTIONAL_FIELDS if k in arrays)
+    return {k: np.ascontiguousarray(np.asarray(arrays[k])[keep]) for k in names}
 
 
 def _atomic_write(path: Path, write: Callable) -> None:
@@ -60,7 +64,7 @@ def _atomic_write(path: Path, write: Callable) -> None:
 
 def write_npz(path, arrays: Dict[str, np.ndarray], time: float, frame: int) -> Path:
     """Write one frame as ``.npz`` (see module docstring); ``arrays`` already filtered."""
-    data = {k: np.asarray(arrays[k]) for k in NPZ_FIELDS}
+    data = {k: np.asarray(arrays[k]) for k in NPZ_FIELDS + OPTIONAL_FIELDS if k in arrays}
     data["time"] = np.float64(time)
     data["frame"] = np.int64(frame)
     data["kind_names"] = np.array(KIND_NAMES)

@@ -95,8 +95,9 @@ def write_video(pngs: Sequence[Path], path, fps: float) -> Path:
 
 
 def remove_stale_outputs(run_root) -> int:
-    """Delete frames/NNNNN.png, video.mp4 and meshes/<kind>_NNNNN.* of an earlier run;
-    returns how many files went. Other files are left alone."""
+    """Delete frames/NNNNN.png, video.mp4, meshes/<kind>_NNNNN.* and the USD / VTK
+    files (:func:`icemelt.io.interop.remove_stale`) of an earlier run; returns how many
+    files went. Other files are left alone."""
     root = Path(run_root)
     gone = 0
     for folder, pattern in ((root / FRAMES_DIR, _FRAME_PNG), (root / MESHES_DIR, _MESH_FILE)):
@@ -109,6 +110,9 @@ def remove_stale_outputs(run_root) -> int:
     if video.is_file():
         video.unlink()
         gone += 1
+    from icemelt.io.interop import remove_stale
+
+    gone += remove_stale(root)
     if gone:
         log.info("removed %d picture/mesh files of an earlier run in %s", gone, root)
     return gone
@@ -234,13 +238,18 @@ class FrameRenderer:
 
 class FrameOutputs:
     """The per-frame hook of ``icemelt run``: a picture per frame (``render`` path or
-    raster; none for no pictures) and surface meshes per kind in ``mesh_formats``
-    (``mesh-ply``, ``obj``). Checks up front that what is asked can be made, so a run
+    raster; none for no pictures), surface meshes per kind in ``mesh_formats``
+    (``mesh-ply``, ``obj``) and the files for other tools in ``exports`` (``usd``,
+    ``vtk``, :class:`icemelt.io.interop.InteropExports`; ``resume_frame`` continues
+    them after that frame). Checks up front that what is asked can be made, so a run
     fails before simulating, not at its first frame."""
 
     def __init__(self, loaded, run_root, *, render: str = "none",
                  mesh_formats: Iterable[str] = (), spp: Optional[int] = None,
-                 resolution: Optional[Sequence[int]] = None):
+                 resolution: Optional[Sequence[int]] = None, exports: Iterable[str] = (),
+                 resume_frame: Optional[int] = None):
+        from icemelt.io.interop import InteropExports
+
         if render not in RENDER_MODES:
             raise RenderError(f"unknown render mode {render!r}; choose {', '.join(RENDER_MODES)}")
         self.root = Path(run_root)
@@ -251,14 +260,16 @@ class FrameOutputs:
         self.loaded = loaded
         self.renderer = None if render == "none" else FrameRenderer(
             loaded, render, spp=spp, resolution=resolution)
+        self.interop = InteropExports(loaded, self.root, exports, resume_frame=resume_frame)
         if self.mesh_formats:
             self._mesh_path, self._write_mesh = _mesh_io()
+        if self.mesh_formats or self.interop.needs_surfaces:
             self._surfaces_by_kind = _surfaces_api()
         self.pngs: List[Path] = []
 
     @property
     def active(self) -> bool:
-        return self.renderer is not None or bool(self.mesh_formats)
+        return self.renderer is not None or bool(self.mesh_formats) or self.interop.active
 
     def _surfaces(self, arrays):
         if self.renderer is not None and self.renderer.mode == "path":
@@ -270,7 +281,8 @@ class FrameOutputs:
     def write(self, frame: int, arrays) -> List[Path]:
         """Write frame ``frame``'s meshes and picture; returns the files written."""
         written: List[Path] = []
-        need_surfaces = self.mesh_formats or (self.renderer is not None and self.renderer.mode == "path")
+        need_surfaces = (self.mesh_formats or self.interop.needs_surfaces
+                         or (self.renderer is not None and self.renderer.mode == "path"))
         surfaces = self._surfaces(arrays) if need_surfaces else None
         for fmt in self.mesh_formats:
             for kind, mesh in surfaces.items():
@@ -278,6 +290,7 @@ class FrameOutputs:
                 path.parent.mkdir(parents=True, exist_ok=True)
                 self._write_mesh(path, mesh)
                 written.append(path)
+        written += self.interop.write(frame, arrays, surfaces)
         if self.renderer is not None:
             png = write_png(frame_png(self.root, frame), self.renderer.picture(arrays, surfaces))
             self.pngs.append(png)

@@ -198,14 +198,14 @@ class WaterBlock(Strict):
         return self
 
 
-ExportFormat = Literal["npz", "ply", "mesh-ply", "obj"]
+ExportFormat = Literal["npz", "ply", "mesh-ply", "obj", "usd", "vtk"]
 
 
 class Output(Strict):
     """What a run writes (relative paths are taken from the working directory)."""
 
     dir: str = Field("out", description="parent folder of the run folder out/<scene name>/")
-    export: List[ExportFormat] = Field(default_factory=lambda: ["npz"], description="files per frame: npz, ply (particles); mesh-ply, obj (surfaces per kind, see surface)")
+    export: List[ExportFormat] = Field(default_factory=lambda: ["npz"], description="files per frame: npz, ply (particles); mesh-ply, obj (surfaces per kind, see surface); usd (one stage run.usdc for Blender and Houdini), vtk (ParaView series particles.pvd), see docs/interop.md")
     every: Annotated[int, Field(ge=1)] = Field(1, description="write particle files every N frames (-)")
     checkpoint_every: Annotated[int, Field(ge=1, le=1_000_000)] = Field(10, description="write checkpoint.npz (full state, for icemelt run --resume) every N frames and at the end (-); default 10")
 
