@@ -7,14 +7,17 @@ code ``n`` and plays at the scene's speed. Prims, under the default prim
 
     ice, water           Mesh, time-sampled: points (m, float3), normals (-, vertex),
                          faceVertexCounts (all 3), faceVertexIndices, extent
-    particles            Points, time-sampled: points (m), widths (m, constant: the
+    particles            Points, purpose guide (viewports, not renders), time-sampled:
+                         points (m), widths (m, constant: the
                          particle spacing), primvars:temperature (degC, float),
                          primvars:kind (int, index into customData kind_names),
                          primvars:velocity (m/s, float3); domain walls left out
     solids/<name>        Mesh, static, one per solid object of the scene
     ground               Mesh, static: a large square at render.ground.height
     camera               Camera from render.camera (vertical aperture 24 mm)
-    sun, sky             DistantLight and DomeLight from render.sun and render.sky
+    sun, sky             DistantLight (normalized: intensity = render.sun.intensity,
+                         an irradiance) and DomeLight (a lat-long texture, sky.hdr for
+                         the procedural sky, its pole turned onto z) from render
     materials/<name>     UsdPreviewSurface: ice and water transmissive with their IOR,
                          solid and ground opaque
 
@@ -166,6 +169,9 @@ class UsdStageWriter:
             mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
             self._bind(mesh, mats[kind])
         pts = UsdGeom.Points.Define(stage, f"{self.base}/particles")
+        # A guide: shown in viewports and imported on request, never rendered (the air
+        # particles fill the whole domain).
+        pts.CreatePurposeAttr(UsdGeom.Tokens.guide)
         pts.SetWidthsInterpolation(UsdGeom.Tokens.constant)
         pts.CreateWidthsAttr(self.Vt.FloatArray([float(self.scene.spacing)]))
         pts.GetPrim().SetCustomDataByKey("kind_names", self._kind_names())
@@ -268,6 +274,9 @@ class UsdStageWriter:
         xf.ClearXformOpOrder()
         xf.AddTransformOp().Set(_look_at_matrix(Gf, (0, 0, 0), x, y, z))
         sun.CreateAngleAttr(float(r.sun.angular_size))
+        # normalize: intensity is the irradiance on a plane facing the light, whatever
+        # its angle, as render.sun.intensity is.
+        sun.CreateNormalizeAttr(True)
         sun.CreateIntensityAttr(float(r.sun.intensity))
         sun.CreateColorAttr(Gf.Vec3f(*map(float, r.sun.color)))
         dome = UsdLux.DomeLight.Define(self.stage, f"{self.base}/sky")

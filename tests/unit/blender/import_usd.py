@@ -1,10 +1,10 @@
 """Run by a Python that has ``bpy`` (Blender as a module): import a USD stage the way
-File > Import > USD does, headless, and save what Blender sees to an npz.
+File > Import > USD does (with Guides ticked, for the particles), headless, and save what Blender sees to an npz.
 
     python import_usd.py STAGE.usdc OUT.npz FRAME [FRAME ...]
 
 OUT.npz: names (object names, str), types (object types, str), frame_start,
-frame_end, fps, and per asked frame ``ice_<f>`` ((V, 3) float64 world-space vertices
+frame_end, fps, world_nodes (node types of the world: the sky dome), and per asked frame ``ice_<f>`` ((V, 3) float64 world-space vertices
 of the evaluated ice mesh, m), ``water_<f>`` likewise.
 """
 import sys
@@ -28,14 +28,17 @@ def evaluated_vertices(obj, depsgraph):
 
 def main(stage, out, frames):
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    result = bpy.ops.wm.usd_import(filepath=stage)
+    # the importer turns a dome light into the world's nodes only when there is a world
+    bpy.context.scene.world = bpy.data.worlds.new("World")
+    result = bpy.ops.wm.usd_import(filepath=stage, import_guide=True)
     if "FINISHED" not in result:
         raise SystemExit(f"usd_import returned {result}")
     scene = bpy.context.scene
     data = {"names": np.array([o.name for o in scene.objects]),
             "types": np.array([o.type for o in scene.objects]),
             "frame_start": scene.frame_start, "frame_end": scene.frame_end,
-            "fps": scene.render.fps / scene.render.fps_base}
+            "fps": scene.render.fps / scene.render.fps_base,
+            "world_nodes": np.array([n.type for n in scene.world.node_tree.nodes])}
     for f in frames:
         scene.frame_set(f)
         depsgraph = bpy.context.evaluated_depsgraph_get()
