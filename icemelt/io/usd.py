@@ -42,11 +42,13 @@ log = logging.getLogger(__name__)
 
 USD_FILE = "run.usdc"
 SKY_FILE = "sky.hdr"
-#: Vertical film size of the USD camera (mm, the Super 35 height); the focal length
-#: follows from render.camera.fov.
-APERTURE_V_MM = 24.0
-#: Half the side of the ground square, in domain diagonals.
-GROUND_EXTENT = 20.0
+#: Vertical film size of the USD camera in tenths of a stage unit, as UsdGeom.Camera
+#: measures apertures and focal lengths: 0.24 = 24 mm at metersPerUnit 1 (the Super 35
+#: height). The focal length follows from render.camera.fov.
+APERTURE_V = 0.24
+#: Half the side of the ground square, in domain diagonals: far enough that its edge
+#: sits on the horizon, as the path tracer's infinite plane does.
+GROUND_EXTENT = 1000.0
 
 
 def import_pxr():
@@ -255,15 +257,15 @@ class UsdStageWriter:
         xf = self.UsdGeom.Xformable(cam)
         xf.ClearXformOpOrder()
         xf.AddTransformOp().Set(_look_at_matrix(self.Gf, cf.eye, cf.right, cf.up, -cf.forward))
-        focal = 0.5 * APERTURE_V_MM / cf.tan_half
+        focal = 0.5 * APERTURE_V / cf.tan_half
         cam.CreateProjectionAttr(self.UsdGeom.Tokens.perspective)
-        cam.CreateVerticalApertureAttr(APERTURE_V_MM)
-        cam.CreateHorizontalApertureAttr(APERTURE_V_MM * cf.aspect)
+        cam.CreateVerticalApertureAttr(APERTURE_V)
+        cam.CreateHorizontalApertureAttr(APERTURE_V * cf.aspect)
         cam.CreateFocalLengthAttr(focal)
         cam.CreateClippingRangeAttr(self.Gf.Vec2f(0.01, 1000.0))
         cam.CreateFocusDistanceAttr(float(cf.focus))
-        if cf.lens_radius > 0:  # f-number = focal length / lens diameter
-            cam.CreateFStopAttr(float(focal / (2000.0 * cf.lens_radius)))
+        if cf.lens_radius > 0:  # f-number = focal length / lens diameter (both m)
+            cam.CreateFStopAttr(float(0.1 * focal / (2.0 * cf.lens_radius)))
 
     def _lights(self) -> None:
         UsdLux, Gf = self.UsdLux, self.Gf

@@ -69,6 +69,7 @@ def test_blender_imports_the_run_as_animated_objects(tmp_path):
             "ground": "MESH", "camera": "CAMERA", "sun": "LIGHT"}
         assert (int(d["frame_start"]), int(d["frame_end"])) == (0, 3)
         assert "TEX_ENVIRONMENT" in d["world_nodes"].tolist()  # the sky, as a texture
+        assert float(d["camera_fov_y"]) == pytest.approx(40.0, abs=1e-3)  # render.camera.fov
         for kind in ("ice", "water"):
             for f in (1, 3):
                 ref = trimesh.load(run / "meshes" / f"{kind}_{f:05d}.ply", process=False)

@@ -115,7 +115,7 @@ def test_bad_input_is_one_line_exit_2(tmp_path, capsys, case):
         "malformed_yaml": ["run", str(_scene(tmp_path, "domain: {lo: [0, 0\n", "bad.yaml"))],
         "bad_key": ["check", str(_scene(tmp_path, TINY + "colour: red\n", "bad.yaml"))],
         "out_is_file": ["run", str(scene), "--out", str(_scene(tmp_path, "x", "file"))],
-        "export_unknown": ["run", str(scene), "--export", "npz,vtk"],
+        "export_unknown": ["run", str(scene), "--export", "npz,fbx"],
         "no_command": [],
         "bad_arch": ["check", str(scene), "--arch", "tpu"],
         "bad_mesh": None,

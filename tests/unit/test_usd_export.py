@@ -116,6 +116,7 @@ def test_run_stage_holds_every_frame_as_written(tmp_path):
     cam = UsdGeom.Camera.Get(stage, "/interop/camera").GetCamera(Usd.TimeCode.Default())
     fov = math.degrees(2 * math.atan(0.5 * cam.verticalAperture / cam.focalLength))
     assert fov == pytest.approx(40.0, abs=1e-4)
+    assert cam.verticalAperture == pytest.approx(0.24)  # tenths of a metre: 24 mm
     assert cam.horizontalAperture / cam.verticalAperture == pytest.approx(960 / 540)
     # the sun shines along -direction of render.sun.direction
     sun = UsdLux.DistantLight.Get(stage, "/interop/sun")

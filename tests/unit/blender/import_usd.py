@@ -4,7 +4,8 @@ File > Import > USD does (with Guides ticked, for the particles), headless, and 
     python import_usd.py STAGE.usdc OUT.npz FRAME [FRAME ...]
 
 OUT.npz: names (object names, str), types (object types, str), frame_start,
-frame_end, fps, world_nodes (node types of the world: the sky dome), and per asked frame ``ice_<f>`` ((V, 3) float64 world-space vertices
+frame_end, fps, world_nodes (node types of the world: the sky dome),
+camera_fov_y (degrees), and per asked frame ``ice_<f>`` ((V, 3) float64 world-space vertices
 of the evaluated ice mesh, m), ``water_<f>`` likewise.
 """
 import sys
@@ -38,7 +39,8 @@ def main(stage, out, frames):
             "types": np.array([o.type for o in scene.objects]),
             "frame_start": scene.frame_start, "frame_end": scene.frame_end,
             "fps": scene.render.fps / scene.render.fps_base,
-            "world_nodes": np.array([n.type for n in scene.world.node_tree.nodes])}
+            "world_nodes": np.array([n.type for n in scene.world.node_tree.nodes]),
+            "camera_fov_y": np.degrees(scene.objects["camera"].data.angle_y)}
     for f in frames:
         scene.frame_set(f)
         depsgraph = bpy.context.evaluated_depsgraph_get()
