@@ -347,10 +347,3 @@ class UsdStageWriter:
         self.stage.GetRootLayer().Save()
         return self.path
 
-
-def stage_time_codes(path) -> Sequence[float]:
-    """Time codes of the particle samples of a run's stage (for checks and messages)."""
-    Usd = import_pxr()[0]
-    stage = Usd.Stage.Open(str(path))
-    prim = stage.GetDefaultPrim().GetChild("particles")
-    return list(prim.GetAttribute("points").GetTimeSamples()) if prim else []

@@ -235,14 +235,17 @@ def test_killed_writer_leaves_a_stage_with_every_saved_frame(tmp_path):
     assert stage.GetEndTimeCode() == 2.0
 
 
-def test_blow_up_keeps_the_frames_written(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("stop", ["blow_up", "second_ctrl_c"])
+def test_stopped_run_keeps_the_frames_written(tmp_path, monkeypatch, capsys, stop):
     from icemelt.solver import Simulation, SimulationBlowUp
 
     real = Simulation.advance_frame
 
     def advance(self):
         if self.frame == 2:
-            raise SimulationBlowUp("non-finite positions", "integrate", 3, 1)
+            if stop == "blow_up":
+                raise SimulationBlowUp("non-finite positions", "integrate", 3, 1)
+            raise KeyboardInterrupt
         return real(self)
 
     monkeypatch.setattr(Simulation, "advance_frame", advance)
@@ -250,7 +253,7 @@ def test_blow_up_keeps_the_frames_written(tmp_path, monkeypatch, capsys):
     scene.write_text(SCENE)
     rc = cli.main(["run", str(scene), "--out", str(tmp_path / "out"), "--export", "npz,usd",
                    "--quiet"])
-    assert rc == cli.EXIT_BLOWUP
+    assert rc == (cli.EXIT_BLOWUP if stop == "blow_up" else cli.EXIT_INTERRUPT)
     run = tmp_path / "out" / "interop"
     stage = _fresh_stage(run / "run.usdc")
     pts = stage.GetPrimAtPath("/interop/particles").GetAttribute("points")
@@ -277,3 +280,18 @@ def test_export_command_errors(tmp_path, capsys):
     assert cli.main(["export", str(tmp_path), "--format", "fbx"]) == cli.EXIT_USAGE
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "usd, vtk" in err[0]
+
+
+def test_sky_texture_reads_back_as_the_procedural_sky(tmp_path):
+    """sky.hdr holds the path tracer's procedural sky to RGBE precision: one shared
+    exponent per pixel, 8-bit mantissas truncated, so errors up to peak / 128."""
+    from icemelt.io.usd import write_hdr
+    from icemelt.render.pathtracer.sky import procedural_sky, read_radiance_hdr
+    from icemelt.scene.render_schema import Sky
+
+    img = procedural_sky(Sky())
+    back = read_radiance_hdr(write_hdr(tmp_path / "sky.hdr", img))
+    assert back.shape == img.shape
+    peak = img.max(axis=2, keepdims=True)
+    assert np.all(np.abs(back - img) <= peak / 128)
+    assert np.all(back <= img + 1e-7)  # truncated, never rounded up

@@ -2,6 +2,7 @@
 ``vtk/NNNNN.vtp``, read back with VTK's own XML reader and compared with the npz."""
 from __future__ import annotations
 
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -110,3 +111,18 @@ def test_writer_resume_keeps_earlier_files_only(tmp_path):
     assert arrays["body_id"].tolist() == [-1, -1]  # frame files without body ids
     VtkSeriesWriter(tmp_path, 10.0)  # a new run: the old series goes
     assert _pvd(tmp_path) == [] and not list((tmp_path / "vtk").iterdir())
+
+
+def test_missing_vtk_is_one_line(tmp_path, monkeypatch, capsys):
+    for name in ("vtkmodules", "vtkmodules.util", "vtkmodules.util.numpy_support",
+                 "vtkmodules.vtkCommonCore", "vtkmodules.vtkCommonDataModel",
+                 "vtkmodules.vtkIOXML"):
+        monkeypatch.setitem(sys.modules, name, None)  # importing it raises ImportError
+    scene = tmp_path / "interop.yaml"
+    scene.write_text(SCENE)
+    rc = cli.main(["run", str(scene), "--out", str(tmp_path / "out"), "--export", "npz,vtk",
+                   "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == cli.EXIT_USAGE
+    assert len(err) == 1 and "pip install 'icemelt[vtk]'" in err[0]
+    assert not (tmp_path / "out" / "interop" / "log.jsonl").exists()
