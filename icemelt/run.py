@@ -29,6 +29,8 @@ log = logging.getLogger(__name__)
 #: meshes per kind (mesh-ply, obj); see docs/cli.md.
 PARTICLE_FORMATS = ("npz", "ply")
 MESH_EXPORTS = ("mesh-ply", "obj")
+#: --export names of files for other tools: a USD stage, a ParaView (VTK) series.
+INTEROP_EXPORTS = ("usd", "vtk")
 #: Signals that ask a run to stop after its frame.
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
                      if hasattr(signal, name))
@@ -142,7 +144,9 @@ class Run:
 
             self.outputs = FrameOutputs(
                 loaded, run_dir.root, render=scene.render.mode, model=self.sim.model,
-                mesh_formats=[f for f in scene.output.export if f in MESH_EXPORTS])
+                mesh_formats=[f for f in scene.output.export if f in MESH_EXPORTS],
+                exports=[f for f in scene.output.export if f in INTEROP_EXPORTS],
+                resume_frame=self.sim.frame if self.resumed else None)
 
     # -- set-up of the run folder -------------------------------------------------------
     def open(self) -> None:
