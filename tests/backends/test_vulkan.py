@@ -41,9 +41,45 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-def _run(arch, tmp_path):
+#: Every stage at once: water, warm air (eq. 4-6), conduction and melting, and a rigid
+#: ice cube resting on the water; a few steps.
+FULL_SCRIPT = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    from icemelt import runtime
+    from icemelt.scene import scene_from_dict
+    from icemelt.solver import Simulation
+    arch = sys.argv[1]
+    try:
+        runtime.init(arch)
+    except Exception as e:
+        print(json.dumps({"unavailable": str(e)}))
+        raise SystemExit(0)
+    scene = {"domain": {"lo": [0, 0, 0], "hi": [0.2, 0.2, 0.24]}, "spacing": 0.02,
+             "water_blocks": [{"lo": [0, 0, 0], "hi": [0.2, 0.2, 0.08], "temperature": 20.0}],
+             "objects": [{"kind": "ice", "temperature": 0.0,
+                          "primitive": {"type": "box", "size": [0.08, 0.08, 0.08]},
+                          "position": [0.1, 0.1, 0.13]}],
+             "air": {"enabled": True, "temperature": 40.0, "buoyancy_sigma": 5.0},
+             "heat": {"time_scale": 50000.0}, "rigid": {"enabled": True},
+             "sph": {"artificial_viscosity": 0.2}, "time": {"fps": 100}}
+    sim = Simulation(scene_from_dict(scene))
+    for _ in range(2):
+        sim.advance_frame()
+    d = sim.diagnostics()
+    p = sim.particles.to_numpy()
+    ice = p["kind"] == 2
+    print(json.dumps({"arch": runtime.current().arch, "steps": sim.steps, "mass": d["total_mass"],
+                      "melted": d["melted_fraction"], "t_air": d["mean_temperature"]["air"],
+                      "t_water": d["mean_temperature"]["water"], "bodies": d["bodies"],
+                      "body_z": d["body_positions"][0][2], "z_ice": float(p["x"][ice, 2].mean()),
+                      "thermal": d["thermal_energy"]}))
+""")
+
+
+def _run(arch, tmp_path, script_text=SCRIPT):
     script = tmp_path / f"backend_{arch}.py"  # Taichi needs kernel source in a file
-    script.write_text(SCRIPT)
+    script.write_text(script_text)
     r = subprocess.run([sys.executable, str(script), arch], capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -61,3 +97,23 @@ def test_vulkan_matches_cpu(tmp_path):
     assert vk["rho_mean"] == pytest.approx(cpu["rho_mean"], rel=1e-3)
     assert vk["z_mean"] == pytest.approx(cpu["z_mean"], abs=1e-3)   # metres
     assert abs(vk["steps"] - cpu["steps"]) <= 2
+
+
+def test_vulkan_full_step_matches_cpu(tmp_path):
+    """Heat, air, melting and a rigid body compile and run through SPIR-V, and agree
+    with the CPU after a few steps (f32 on both; sums in other orders)."""
+    vk = _run("vulkan", tmp_path, FULL_SCRIPT)
+    if "unavailable" in vk:
+        pytest.skip(f"no Vulkan device: {vk['unavailable']}")
+    cpu = _run("cpu", tmp_path, FULL_SCRIPT)
+    assert vk["arch"] == "vulkan"
+    assert abs(vk["steps"] - cpu["steps"]) <= 2
+    assert vk["bodies"] == cpu["bodies"] == 1
+    assert vk["mass"] == pytest.approx(cpu["mass"], rel=1e-5)
+    assert cpu["melted"] > 1e-3                                  # the melt stage acted
+    assert vk["melted"] == pytest.approx(cpu["melted"], rel=0.02, abs=1e-4)
+    assert vk["t_air"] == pytest.approx(cpu["t_air"], abs=0.05)   # degC
+    assert vk["t_water"] == pytest.approx(cpu["t_water"], abs=0.05)
+    assert vk["thermal"] == pytest.approx(cpu["thermal"], rel=1e-4)
+    assert vk["body_z"] == pytest.approx(cpu["body_z"], abs=1e-4)  # metres
+    assert vk["z_ice"] == pytest.approx(cpu["z_ice"], abs=1e-4)
