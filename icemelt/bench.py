@@ -10,6 +10,12 @@ loop, in ``repeat`` windows of ``steps`` steps of which the fastest is kept (oth
 load on the machine only ever slows a window down). Throughput counts moving
 (water and air) particles; wall particles are sorted and searched too and are
 reported beside them.
+
+``settle`` (s of simulated time) runs the case that long before timing: the dam
+break after 0.2 s has collapsed into developed flow, the state peers time (a lattice
+at rest is faster to search than particles in disorder, see docs/performance.md).
+Stage timers synchronise the device (``Simulation(profile=True)``), and every window
+ends with ``ti.sync()``, so the figures hold on a GPU too.
 """
 import time
 
@@ -60,22 +66,33 @@ def melt_rigid(n_particles: int, spacing: float = 0.01) -> dict:
 CASES = {"dam_break": dam_break, "melt": melt, "melt_rigid": melt_rigid}
 
 
-def run_case(n_water: int, steps: int, warmup: int, repeat: int = 3, case: str = "dam_break") -> dict:
+def run_case(n_water: int, steps: int, warmup: int, repeat: int = 3, case: str = "dam_break",
+             settle: float = 0.0) -> dict:
+    import taichi as ti
+
     from icemelt.solver import Simulation
 
     loaded = scene_from_dict(CASES[case](n_water), source=f"<bench {case} {n_water}>")
     t0 = time.perf_counter()
-    sim = Simulation(loaded)
+    sim = Simulation(loaded, profile=True)
     t_build = time.perf_counter() - t0
     for _ in range(warmup):
         sim.step()
+    t0 = time.perf_counter()
+    settle_steps = 0
+    while sim.time < settle:
+        sim.step()
+        settle_steps += 1
+    t_settle = time.perf_counter() - t0
     # best of `repeat` windows: this machine's other load only ever slows a window down
     best = None
     for _ in range(repeat):
         sim.timers.reset()
+        ti.sync()
         t0 = time.perf_counter()
         for _ in range(steps):
             sim.step()
+        ti.sync()
         wall = time.perf_counter() - t0
         stages = sim.timers.reset()
         if best is None or wall < best[0]:
@@ -87,6 +104,8 @@ def run_case(n_water: int, steps: int, warmup: int, repeat: int = 3, case: str =
         "case": case, "water": counts["water"], "air": counts["air"], "ice": counts["ice"],
         "wall": counts["wall"], "total": sim.n,
         "steps": steps, "seconds": wall, "build_s": t_build,
+        "settle_s": float(settle), "settle_steps": settle_steps, "settle_wall_s": t_settle,
+        "time": float(sim.time),
         "particle_steps_per_s": n_moving * steps / wall,
         "ms_per_step": 1e3 * wall / steps,
         "stage_ms": {k: 1e3 * v / steps for k, v in stages.items()},

@@ -89,3 +89,21 @@ class StepGuard:
             raise SimulationBlowUp(
                 f"blow-up in stage 'integrate' at frame {frame}, step {step}: "
                 f"{n_bad} particles with NaN/inf position or velocity", "integrate", frame, n_bad)
+
+    @staticmethod
+    def check_dt(dt: float, min_dt: float, a_max: float, frame: int, step: int) -> None:
+        """Raise when the next time step ``dt`` (s) fell below ``time.min_dt``."""
+        if dt < min_dt:
+            raise SimulationBlowUp(
+                f"blow-up at frame {frame}, step {step}: time step {dt:.3g} s fell below "
+                f"time.min_dt = {min_dt:.3g} s (max |a| = {a_max:.3g} m/s^2)", "dt", frame, 0)
+
+    @staticmethod
+    def check_overflow(overflow: int, max_neighbors: int, frame: int) -> None:
+        """Raise when particle-steps of the last frame had more neighbours than a list holds
+        (read once per frame)."""
+        if overflow:
+            raise SimulationBlowUp(
+                f"blow-up at frame {frame}: {overflow} particle-steps had more than "
+                f"{max_neighbors} neighbours (particles crushed together)", "neighbors",
+                frame, overflow)

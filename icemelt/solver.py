@@ -174,11 +174,7 @@ class Simulation:
                                   self.model.alpha_heat, report.a_max, report.v_max,
                                   rigid=self.model.rigid)
         self.dt = self.limits.dt
-        if self.dt < self.scene.time.min_dt:
-            raise SimulationBlowUp(
-                f"blow-up at frame {self.frame}, step {self.steps}: time step {self.dt:.3g} s fell "
-                f"below time.min_dt = {self.scene.time.min_dt:.3g} s (max |a| = "
-                f"{report.a_max:.3g} m/s^2)", "dt", self.frame, 0)
+        self.guard.check_dt(self.dt, self.scene.time.min_dt, report.a_max, self.frame, self.steps)
         return dt
 
     def advance_frame(self) -> int:
@@ -196,12 +192,7 @@ class Simulation:
             n += 1
         self.time = t_end
         self.frame += 1
-        overflow = int(self.grid.overflow[None])
-        if overflow:
-            raise SimulationBlowUp(
-                f"blow-up at frame {self.frame}: {overflow} particle-steps had more than "
-                f"{MAX_NEIGHBORS} neighbours (particles crushed together)", "neighbors",
-                self.frame, overflow)
+        self.guard.check_overflow(int(self.grid.overflow[None]), MAX_NEIGHBORS, self.frame)
         return n
 
     # -- checkpoints -------------------------------------------------------------------

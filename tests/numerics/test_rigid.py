@@ -253,3 +253,38 @@ def test_body_shot_through_wall_stops_the_run():
     with pytest.raises(SimulationBlowUp) as e:
         _run(sim, 0.05)
     assert e.value.stage == "rigid" and "left the domain" in str(e.value)
+
+
+def test_pieces_across_scan_blocks_get_ids_in_root_order():
+    """One ice object made of four separate blocks, in a scene of more particles than a
+    block of the id prefix sum (SCAN_BLOCK): the largest piece keeps index 0 and the
+    others take 1, 2, 3 in the order of their lowest particle index; ids are unique.
+    A wrong carry between blocks of the scan repeats or skips an index."""
+    import trimesh
+
+    from icemelt.rigid.pieces import SCAN_BLOCK
+
+    sizes = [(0.10, 0.10, 0.10), (0.05, 0.05, 0.05), (0.075, 0.075, 0.05), (0.05, 0.05, 0.075)]
+    centres = [(0.3, 0.3, 0.55), (0.1, 0.1, 0.1), (0.5, 0.1, 0.3), (0.1, 0.5, 0.8)]
+    parts = [trimesh.creation.box(extents=s).apply_translation(c) for s, c in zip(sizes, centres)]
+    sc = {"domain": {"lo": [0, 0, 0], "hi": [0.6, 0.6, 0.9]}, "spacing": S,
+          "gravity": [0, 0, 0], "heat": {"enabled": False}, "rigid": {"enabled": True},
+          "objects": [{"kind": "ice", "mesh": "blocks.obj"}]}
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        trimesh.util.concatenate(parts).export(Path(tmp) / "blocks.obj")
+        sim = Simulation(scene_from_dict(sc, base_dir=Path(tmp)))
+    assert sim.n > 4 * SCAN_BLOCK
+    sim.step(1e-4)
+    p = sim.particles.to_numpy()
+    body = sim.particles.model.body.to_numpy()
+    ice = p["kind"] == KIND_ICE
+    ids = sorted(sim.diagnostics()["body_ids"])
+    assert ids == [0, 1, 2, 3]
+    sizes_by_id = {b: int((body[ice] == b).sum()) for b in ids}
+    assert sizes_by_id[0] == max(sizes_by_id.values())          # largest keeps 0
+    first = {b: int(np.flatnonzero(ice & (body == b))[0]) for b in ids[1:]}
+    assert sorted(first, key=first.get) == [1, 2, 3]            # new ids in root order
+    assert len(set(first.values())) == 3

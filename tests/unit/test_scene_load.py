@@ -325,3 +325,19 @@ def test_schema_rejects_non_finite_and_bool_numbers():
     for bad in (math.nan, math.inf, True):
         with pytest.raises(SceneError):
             scene_from_dict({"time": {"max_dt": bad}})
+
+
+def test_overrides_are_validated_like_the_file():
+    """Command-line overrides go through the schema: a good value lands in the scene,
+    a bad one is a SceneError naming the source and the key, not a silent change."""
+    from icemelt.scene import with_overrides
+
+    loaded = scene_from_dict({"domain": {"lo": [0, 0, 0], "hi": [0.1, 0.1, 0.1]},
+                              "spacing": 0.01})
+    out = with_overrides(loaded, {"time.frames": 7, "output.every": None})
+    assert out.scene.time.frames == 7 and loaded.scene.time.frames != 7
+    assert out.scene.output.every == loaded.scene.output.every
+    with pytest.raises(SceneError, match=r"^command line: time\.frames: "):
+        with_overrides(loaded, {"time.frames": -3})
+    with pytest.raises(SceneError, match=r"render\.mode"):
+        with_overrides(loaded, {"render.mode": "fancy"})
