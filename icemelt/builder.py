@@ -29,6 +29,8 @@ import numpy as np
 
 from icemelt import runtime
 from icemelt.geometry.lattice import Lattice, block_indices, make_lattice, wall_indices
+from icemelt.limits import (gib, lattice_points, overlaps_domain, surface_bytes, voxelize_bytes,
+                            warn_emitters)
 from icemelt.materials import MaterialTable
 from icemelt.rigid.contact import RigidParams, damping_ratio, default_stiffness
 from icemelt.sph.kernels import lattice_kernel_sum
@@ -119,10 +121,11 @@ class ModelBuilder:
         """Most particles the scene can have, from bounding boxes only (no voxelization):
         walls exactly, the whole interior with air, else the objects' bounding boxes and
         the water blocks (each clipped to the domain)."""
+        # Python ints throughout: a large domain overflows int64 products.
         scene = self.scene
         lat = make_lattice(scene, wall_layers)
-        interior = int(np.prod(lat.dims))
-        walls = int(np.prod(lat.dims + 2 * wall_layers)) - interior
+        interior = math.prod(int(d) for d in lat.dims)
+        walls = math.prod(int(d) + 2 * wall_layers for d in lat.dims) - interior
         if scene.air.enabled:
             return interior + walls
         total = 0
@@ -132,7 +135,7 @@ class ModelBuilder:
         hi_d = lat.inner_hi
         for lo, hi in boxes:
             ext = np.clip(np.minimum(hi, hi_d) - np.maximum(lo, lo_d), 0.0, None)
-            total += int(np.prod(np.ceil(ext / lat.spacing) + 1))
+            total += lattice_points(ext, lat.spacing)
         return min(total, interior) + walls
 
     def check_memory(self, wall_layers: int, h: float) -> int:
@@ -144,16 +147,19 @@ class ModelBuilder:
         from icemelt.scene.load import SceneError
 
         scene = self.scene
+        file = str(self.loaded.path)
         n = self.particle_upper_bound(wall_layers)
         ext = (np.asarray(scene.domain.hi) - np.asarray(scene.domain.lo)
                + 2 * wall_layers * scene.spacing)
-        cells = int(np.prod(np.ceil(ext / (h / CELLS_PER_H)) + 2))
+        cells = math.prod(int(c) + 2 for c in np.ceil(ext / (h / CELLS_PER_H)))
         # device fields, plus the host-side set-up arrays (about 100 bytes per particle)
         need = memory_estimate_bytes(n, cells) + 100 * n
+        # host memory of a step of set-up or output: voxelizing, one frame's surfaces
+        extra = max(voxelize_bytes(scene, self.meshes, file), surface_bytes(scene, file))
         have = available_memory_bytes()
-        if have and need > 0.9 * have:
-            raise SceneError(str(self.loaded.path), "spacing",
-                             f"the scene needs about {need / 2**30:.1f} GiB ({n} particles at "
+        if have and need + extra > 0.9 * have:
+            raise SceneError(file, "spacing",
+                             f"the scene needs about {gib(need + extra)} GiB ({n} particles at "
                              f"spacing {scene.spacing:g} m) but only {have / 2**30:.1f} GiB is "
                              f"available; use a larger spacing or a smaller domain")
         return need
@@ -166,6 +172,7 @@ class ModelBuilder:
         h = s * float(scene.sph.smoothing_ratio)
         wall_layers = int(math.ceil(h / s - 1e-9))
         self.check_memory(wall_layers, h)
+        warn_emitters(scene)
         built = build_particles(self.loaded, s ** 3, wall_layers, meshes=self.meshes)
         lat = built.lattice
         c0 = float(scene.sph.sound_speed or sound_speed_default(scene, built))
@@ -274,6 +281,10 @@ def build_particles(loaded, mass_volume: float, wall_layers: int, meshes=None) -
                         o.temperature, flags))
     for b, wb in enumerate(scene.water_blocks):
         idx = block_indices(lat, wb.lo, wb.hi)
+        if len(idx) == 0:
+            where = ("lies wholly outside the domain" if not overlaps_domain(scene, wb.lo, wb.hi)
+                     else f"holds no lattice point at spacing {lat.spacing:g} m")
+            log.warning("water_blocks[%d] %s; it adds no water", b, where)
         oid = len(scene.objects) + b
         sources.append((4, oid, idx, KIND_WATER, wb.velocity, wb.temperature, 0))
     sources.sort(key=lambda s: (s[0], s[1]))

@@ -9,9 +9,12 @@ Layout::
       particles/00000.ply     when ply export is on
       checkpoint.npz          the latest full state (icemelt.io.checkpoint), for --resume
 
-A new run into an existing run folder overwrites ``scene.yaml`` and ``log.jsonl`` and
-removes the previous run's frame files (``particles/NNNNN.npz|ply``), so the folder
-never mixes two runs. Other files in it are left alone.
+The command line refuses a new run into a folder that already holds one
+(:meth:`RunDir.run_files`) unless told to overwrite it; a new run then overwrites
+``scene.yaml`` and ``log.jsonl`` and removes the previous run's frame files
+(``particles/NNNNN.npz|ply``), so the folder never mixes two runs. Other files in it
+are left alone. A run folder is always one plain folder name below its parent
+(:meth:`RunDir.for_scene`), so a run writes and deletes only inside it.
 """
 from __future__ import annotations
 
@@ -50,7 +53,11 @@ class RunDir:
 
     @classmethod
     def for_scene(cls, out, name: str) -> "RunDir":
-        """The run folder ``out/name``; raises RunDirError if a file blocks it (creates nothing)."""
+        """The run folder ``out/name``; raises RunDirError if a file blocks it or ``name``
+        is not one plain folder name (creates nothing)."""
+        if (not name or name.strip(" .") == "" or Path(name).name != name
+                or any(c in name for c in "/\\\0")):
+            raise RunDirError(f"run name {name!r} is not a plain folder name")
         out_p = Path(out).expanduser()
         if out_p.exists() and not out_p.is_dir():
             raise RunDirError(f"output folder {str(out)!r} is an existing file, not a folder")
@@ -76,6 +83,16 @@ class RunDir:
                 raise RunDirError(f"{str(path)!r} is not a run folder written by icemelt run "
                                   f"(no {name} in it)")
         return cls(root)
+
+    def run_files(self) -> List[str]:
+        """Names of what an earlier run left here (scene.yaml, log.jsonl,
+        checkpoint.npz, particles/NNNNN.*); empty for a new or unrelated folder."""
+        found = [n for n in (SCENE_FILE, LOG_FILE, CHECKPOINT_FILE) if (self.root / n).exists()]
+        if self.particles.is_dir():
+            n_frames = sum(1 for p in self.particles.iterdir() if _FRAME_FILE.match(p.name))
+            if n_frames:
+                found.append(f"{n_frames} particle file{'s' if n_frames != 1 else ''}")
+        return found
 
     @property
     def checkpoint(self) -> Path:

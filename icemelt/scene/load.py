@@ -25,7 +25,7 @@ from pydantic import ValidationError
 from icemelt import __version__
 from icemelt.scene.errors import (SceneError, _child, _kind_of, _one_line, _validation_error,
                                   format_loc)  # noqa: F401  (format_loc: re-exported)
-from icemelt.scene.schema import Scene
+from icemelt.scene.schema import MAX_NAME, Scene
 
 log = logging.getLogger(__name__)
 
@@ -185,6 +185,16 @@ def _check_meshes(loaded: LoadedScene, file: str) -> None:
                                         f"(supported: {', '.join(MESH_SUFFIXES)}): {p}")
 
 
+def plain_name(stem: str) -> str:
+    """A file stem made a valid ``scene.name`` (the run folder's name): characters that
+    are not printable or are path separators become ``_``, leading and trailing dots
+    and spaces go, at most MAX_NAME characters; ``scene`` when nothing is left
+    (``..yaml`` has the stem ``.``)."""
+    text = "".join(c if c.isprintable() and c not in "/\\" else "_" for c in stem)
+    text = text.strip(" .")[:MAX_NAME].strip(" .")
+    return text or "scene"
+
+
 def _build(data: Any, file: str, path: Path, base_dir: Path, stem: str) -> LoadedScene:
     if not isinstance(data, dict):
         raise SceneError(file, "", f"top level must be a mapping of keys, got {_kind_of(data)}")
@@ -194,7 +204,8 @@ def _build(data: Any, file: str, path: Path, base_dir: Path, stem: str) -> Loade
         raise _validation_error(e, file) from e
     except RecursionError:
         raise SceneError(file, "", "nested too deeply") from None
-    loaded = LoadedScene(scene=scene, path=path, base_dir=base_dir, name=scene.name or stem)
+    loaded = LoadedScene(scene=scene, path=path, base_dir=base_dir,
+                         name=scene.name or plain_name(stem))
     _check_meshes(loaded, file)
     return loaded
 

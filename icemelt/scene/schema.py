@@ -9,24 +9,30 @@ from __future__ import annotations
 import math
 from typing import Annotated, List, Literal, Optional, Union
 
-from pydantic import Field, StrictFloat, field_validator, model_validator
+from pydantic import Field, StrictFloat, StrictInt, field_validator, model_validator
 
 from icemelt.scene.render_schema import Render
 from icemelt.scene.rigid_schema import Rigid
-from icemelt.scene.schema_base import PositiveFloat, Strict, Vec3, _finite3
+from icemelt.scene.schema_base import (MAX_ACCEL, MAX_COORD, MAX_DURATION, MAX_SIZE, MAX_SPEED,
+                                       Positive, Size, Strict, Vec3, _finite3,
+                                       bounded3)
 from icemelt.scene.surface_schema import Surface
 from icemelt.scene.thermal_schema import Air, Emitter, Heat
+
+
+#: Longest scene or object name (characters).
+MAX_NAME = 100
 
 
 class Domain(Strict):
     """The simulation box; closed by solid walls of boundary particles."""
 
-    lo: Vec3 = Field((0.0, 0.0, 0.0), description="lower corner (m)")
-    hi: Vec3 = Field((1.0, 1.0, 1.0), description="upper corner (m)")
+    lo: Vec3 = Field((0.0, 0.0, 0.0), description="lower corner (m); components at most 1e7 in magnitude")
+    hi: Vec3 = Field((1.0, 1.0, 1.0), description="upper corner (m); components at most 1e7 in magnitude")
     wall_temperature: Optional[Annotated[StrictFloat, Field(ge=-273.15, le=5000, allow_inf_nan=False)]] = Field(
         None, description="walls held at this temperature (degC); default: insulated walls")
 
-    _f = field_validator("lo", "hi")(_finite3)
+    _f = field_validator("lo", "hi")(bounded3(MAX_COORD))
 
     @model_validator(mode="after")
     def _ordered(self):
@@ -38,12 +44,22 @@ class Domain(Strict):
 class Time(Strict):
     """Simulated time, output rate and time-step control."""
 
-    duration: Optional[PositiveFloat] = Field(None, description="simulated time (s); default 2 s when frames is not given")
-    frames: Optional[Annotated[int, Field(ge=1, le=1_000_000)]] = Field(None, description="number of output frames; overrides duration")
+    duration: Optional[Annotated[StrictFloat, Field(gt=0, le=MAX_DURATION, allow_inf_nan=False)]] = Field(None, description="simulated time (s), at most 1e6 s and 1000000 frames at fps; default 2 s when frames is not given")
+    frames: Optional[Annotated[StrictInt, Field(ge=1, le=1_000_000)]] = Field(None, description="number of output frames (a whole number); overrides duration")
     fps: Annotated[StrictFloat, Field(gt=0, le=10_000)] = Field(30.0, description="output frames per simulated second (1/s)")
     cfl: Annotated[StrictFloat, Field(gt=0, le=1.0)] = Field(0.4, description="Courant number for the acoustic/velocity limit (-)")
-    max_dt: PositiveFloat = Field(2e-3, description="largest time step allowed (s)")
-    min_dt: PositiveFloat = Field(1e-7, description="a time step below this stops the run as a blow-up (s)")
+    max_dt: Positive(MAX_DURATION) = Field(2e-3, description="largest time step allowed (s)")
+    min_dt: Positive(MAX_DURATION) = Field(1e-7, description="a time step below this stops the run as a blow-up (s); at most max_dt")
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.min_dt > self.max_dt:
+            raise ValueError(f"time.min_dt ({self.min_dt:g} s) must not exceed time.max_dt "
+                             f"({self.max_dt:g} s)")
+        if self.frames is None and self.duration is not None and self.duration * self.fps > 1_000_000.5:
+            raise ValueError(f"time.duration * time.fps gives {self.duration * self.fps:.3g} "
+                             f"frames, at most 1000000")
+        return self
 
     @property
     def n_frames(self) -> int:
@@ -56,7 +72,7 @@ class SPH(Strict):
     """Weakly compressible SPH settings (paper eq. 2-4; kernels in docs/model.md)."""
 
     smoothing_ratio: Annotated[StrictFloat, Field(ge=1.5, le=3.0)] = Field(2.0, description="kernel support radius h over particle spacing (-); 2.0 gives about 33 neighbours")
-    sound_speed: Optional[PositiveFloat] = Field(None, description="numerical speed of sound (m/s); default 10*sqrt(2 g H) with H the height of the highest fluid (water, or air when enabled) above the floor, so density stays within about 1% of rest")
+    sound_speed: Optional[Positive(1e6)] = Field(None, description="numerical speed of sound (m/s); default 10*sqrt(2 g H) with H the height of the highest fluid (water, or air when enabled) above the floor, so density stays within about 1% of rest")
     artificial_viscosity: Annotated[StrictFloat, Field(ge=0, le=1)] = Field(0.02, description="Monaghan artificial viscosity alpha (-) added to the physical viscosity for stability")
     clamp_negative_pressure: bool = Field(True, description="clip negative water pressure to zero at free surfaces (avoids tensile clumping); air is always clipped, eq. (4)")
     frozen: bool = Field(False, description="hold every particle still: only heat and phase change run (conduction studies)")
@@ -65,10 +81,10 @@ class SPH(Strict):
 class Material(Strict):
     """Physical constants of one material."""
 
-    density: PositiveFloat = Field(description="rest density (kg/m^3)")
-    viscosity: Annotated[StrictFloat, Field(ge=0, allow_inf_nan=False)] = Field(0.0, description="dynamic viscosity (Pa s)")
-    conductivity: Annotated[StrictFloat, Field(ge=0, allow_inf_nan=False)] = Field(0.0, description="thermal conductivity (W/(m K))")
-    heat_capacity: PositiveFloat = Field(1000.0, description="specific heat capacity (J/(kg K))")
+    density: Positive(1e5) = Field(description="rest density (kg/m^3)")
+    viscosity: Annotated[StrictFloat, Field(ge=0, le=1e6, allow_inf_nan=False)] = Field(0.0, description="dynamic viscosity (Pa s)")
+    conductivity: Annotated[StrictFloat, Field(ge=0, le=1e5, allow_inf_nan=False)] = Field(0.0, description="thermal conductivity (W/(m K))")
+    heat_capacity: Positive(1e6) = Field(1000.0, description="specific heat capacity (J/(kg K))")
 
 
 def _water() -> Material:
@@ -102,13 +118,13 @@ class Box(Strict):
     """A rectangular box centred on its local origin."""
 
     type: Literal["box"] = Field(description="selects this shape: box")
-    size: Vec3 = Field(description="edge lengths before scaling (m)")
+    size: Vec3 = Field(description="edge lengths before scaling (m), each at most 1e6")
 
     @field_validator("size")
     @classmethod
     def _pos(cls, v):
-        if any(not (math.isfinite(c) and c > 0) for c in v):
-            raise ValueError("every size component must be a positive finite number")
+        if any(not (math.isfinite(c) and 0 < c <= MAX_SIZE) for c in v):
+            raise ValueError(f"every size component must be a positive number, at most {MAX_SIZE:g}")
         return v
 
 
@@ -116,23 +132,23 @@ class Sphere(Strict):
     """A sphere centred on its local origin."""
 
     type: Literal["sphere"] = Field(description="selects this shape: sphere")
-    radius: PositiveFloat = Field(description="radius before scaling (m)")
+    radius: Size = Field(description="radius before scaling (m)")
 
 
 class Cylinder(Strict):
     """A cylinder along the local z axis, centred on its local origin."""
 
     type: Literal["cylinder"] = Field(description="selects this shape: cylinder")
-    radius: PositiveFloat = Field(description="radius (m)")
-    height: PositiveFloat = Field(description="length along the local z axis (m)")
+    radius: Size = Field(description="radius (m)")
+    height: Size = Field(description="length along the local z axis (m)")
 
 
 class Capsule(Strict):
     """A capsule (cylinder with hemispherical caps) along the local z axis, centred on its local origin."""
 
     type: Literal["capsule"] = Field(description="selects this shape: capsule")
-    radius: PositiveFloat = Field(description="radius of the caps (m)")
-    height: PositiveFloat = Field(description="length of the cylindrical part along local z (m)")
+    radius: Size = Field(description="radius of the caps (m)")
+    height: Size = Field(description="length of the cylindrical part along local z (m)")
 
 
 Primitive = Annotated[Union[Box, Sphere, Cylinder, Capsule], Field(discriminator="type")]
@@ -147,26 +163,29 @@ class SceneObject(Strict):
     and the file's origin for meshes.
     """
 
-    name: Optional[str] = Field(None, description="label used in logs and exports; default object<index>")
+    name: Optional[str] = Field(None, description="label used in logs and exports, at most 100 printable characters; default object<index>")
     kind: Kind = Field(description="ice | water | solid | air (air: a region of air at its own temperature)")
     mesh: Optional[str] = Field(None, description="path of a triangle mesh (obj, ply, stl, glb, off), relative to the scene file")
     primitive: Optional[Primitive] = Field(None, description="a primitive shape instead of a mesh")
-    scale: Union[PositiveFloat, Vec3] = Field(1.0, description="uniform or per-axis scale (-)")
+    scale: Union[Size, Vec3] = Field(1.0, description="uniform or per-axis scale (-), at most 1e6")
     rotation: Vec3 = Field((0.0, 0.0, 0.0), description="XYZ Euler angles (degrees)")
-    position: Vec3 = Field((0.0, 0.0, 0.0), description="translation (m)")
+    position: Vec3 = Field((0.0, 0.0, 0.0), description="translation (m); components at most 1e7 in magnitude")
     temperature: Annotated[StrictFloat, Field(ge=-273.15, le=5000, allow_inf_nan=False)] = Field(
         0.0, description="initial temperature (degC)")
-    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial velocity of water or ice (m/s)")
+    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial velocity of water or ice (m/s); components at most 1e4 in magnitude")
     fixed_temperature: bool = Field(False, description="solids only: hold the temperature (e.g. the paper's 0 degC supports)")
     insulated: bool = Field(False, description="solids only: exchange no heat")
 
-    _f = field_validator("rotation", "position", "velocity")(_finite3)
+    _f = field_validator("rotation")(_finite3)
+    _p = field_validator("position")(bounded3(MAX_COORD))
+    _v = field_validator("velocity")(bounded3(MAX_SPEED))
+    _n = field_validator("name")(lambda v: _label(v, "an object name"))
 
     @field_validator("scale")
     @classmethod
     def _scale(cls, v):
-        if isinstance(v, tuple) and any(not (math.isfinite(c) and c > 0) for c in v):
-            raise ValueError("every scale component must be a positive finite number")
+        if isinstance(v, tuple) and any(not (math.isfinite(c) and 0 < c <= MAX_SIZE) for c in v):
+            raise ValueError(f"every scale component must be a positive number, at most {MAX_SIZE:g}")
         return v
 
     @model_validator(mode="after")
@@ -183,19 +202,31 @@ class SceneObject(Strict):
 class WaterBlock(Strict):
     """An axis-aligned box filled with water on the particle lattice."""
 
-    lo: Vec3 = Field(description="lower corner (m)")
-    hi: Vec3 = Field(description="upper corner (m)")
+    lo: Vec3 = Field(description="lower corner (m); components at most 1e7 in magnitude")
+    hi: Vec3 = Field(description="upper corner (m); components at most 1e7 in magnitude")
     temperature: Annotated[StrictFloat, Field(ge=-273.15, le=5000, allow_inf_nan=False)] = Field(
         20.0, description="initial temperature (degC)")
-    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial velocity (m/s)")
+    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial velocity (m/s); components at most 1e4 in magnitude")
 
-    _f = field_validator("lo", "hi", "velocity")(_finite3)
+    _f = field_validator("lo", "hi")(bounded3(MAX_COORD))
+    _v = field_validator("velocity")(bounded3(MAX_SPEED))
 
     @model_validator(mode="after")
     def _ordered(self):
         if any(h <= l for l, h in zip(self.lo, self.hi)):
             raise ValueError("hi must exceed lo on every axis")
         return self
+
+
+def _label(v: Optional[str], what: str) -> Optional[str]:
+    """``v`` if it is a short printable label (names become folders and log text)."""
+    if v is not None:
+        if len(v) > MAX_NAME:
+            raise ValueError(f"{what} has at most {MAX_NAME} characters ({len(v)} given)")
+        if not v.isprintable():
+            raise ValueError(f"{what} must be printable text (no control characters or "
+                             f"lone surrogates)")
+    return v
 
 
 ExportFormat = Literal["npz", "ply", "mesh-ply", "obj"]
@@ -206,18 +237,18 @@ class Output(Strict):
 
     dir: str = Field("out", description="parent folder of the run folder out/<scene name>/")
     export: List[ExportFormat] = Field(default_factory=lambda: ["npz"], description="files per frame: npz, ply (particles); mesh-ply, obj (surfaces per kind, see surface)")
-    every: Annotated[int, Field(ge=1)] = Field(1, description="write particle files every N frames (-)")
-    checkpoint_every: Annotated[int, Field(ge=1, le=1_000_000)] = Field(10, description="write checkpoint.npz (full state, for icemelt run --resume) every N frames and at the end (-); default 10")
+    every: Annotated[StrictInt, Field(ge=1, le=1_000_000)] = Field(1, description="write particle files every N frames (-)")
+    checkpoint_every: Annotated[StrictInt, Field(ge=1, le=1_000_000)] = Field(10, description="write checkpoint.npz (full state, for icemelt run --resume) every N frames and at the end (-); default 10")
 
 
 class Scene(Strict):
     """A whole scene file."""
 
-    name: Optional[str] = Field(None, description="scene name, used for the run folder; default: the file name without extension")
+    name: Optional[str] = Field(None, description="scene name, used for the run folder: at most 100 printable characters, no '/', '\\', '.' or '..'; default: the file name without extension (made such a name)")
     description: str = Field("", description="free text")
     domain: Domain = Field(default_factory=Domain, description="simulation box")
-    spacing: Annotated[StrictFloat, Field(gt=0, le=10.0, allow_inf_nan=False)] = Field(0.02, description="particle spacing (m)")
-    gravity: Vec3 = Field((0.0, 0.0, -9.81), description="gravitational acceleration (m/s^2), z up")
+    spacing: Annotated[StrictFloat, Field(ge=1e-6, le=10.0, allow_inf_nan=False)] = Field(0.02, description="particle spacing (m)")
+    gravity: Vec3 = Field((0.0, 0.0, -9.81), description="gravitational acceleration (m/s^2), z up; components at most 1e4 in magnitude")
     time: Time = Field(default_factory=Time, description="time and frames")
     sph: SPH = Field(default_factory=SPH, description="SPH settings")
     materials: Materials = Field(default_factory=Materials, description="material constants")
@@ -231,7 +262,7 @@ class Scene(Strict):
     surface: Surface = Field(default_factory=Surface, description="marching-cubes surfaces")
     render: Render = Field(default_factory=Render, description="pictures: camera, lights, samples")
 
-    _g = field_validator("gravity")(_finite3)
+    _g = field_validator("gravity")(bounded3(MAX_ACCEL))
 
     @field_validator("name")
     @classmethod
@@ -239,7 +270,7 @@ class Scene(Strict):
         # The name becomes a folder under output.dir: it must not climb out of it.
         if v is not None and (v.strip() in ("", ".", "..") or any(c in v for c in "/\\\0")):
             raise ValueError("must be a plain folder name (not empty, no '/', '\\', '.' or '..')")
-        return v
+        return _label(v, "a scene name")
 
     @model_validator(mode="after")
     def _spacing_vs_domain(self):

@@ -5,7 +5,8 @@ from typing import Annotated, List, Literal, Optional, Tuple, Union
 
 from pydantic import Field, StrictFloat, field_validator, model_validator
 
-from icemelt.scene.schema_base import PositiveFloat, Strict, Vec3, _finite3
+from icemelt.scene.schema_base import (MAX_COORD, MAX_DURATION, MAX_SPEED, Positive, Size, Strict, Vec3,
+                                       bounded3)
 
 Temperature = Annotated[StrictFloat, Field(ge=-273.15, le=5000, allow_inf_nan=False)]
 
@@ -14,14 +15,14 @@ class Heat(Strict):
     """Conduction between particles of every kind and the ice/water phase change."""
 
     enabled: bool = Field(True, description="conduct heat and melt (false: temperatures stay as set)")
-    latent_heat: PositiveFloat = Field(334_000.0, description="latent heat of fusion of ice (J/kg)")
+    latent_heat: Positive(1e8) = Field(334_000.0, description="latent heat of fusion of ice (J/kg)")
     melting_point: Annotated[StrictFloat, Field(ge=-100, le=100)] = Field(
         0.0, description="melting temperature of ice (degC)")
     refreezing: bool = Field(False, description="water that has given up all its latent heat turns back into ice")
     time_scale: Annotated[StrictFloat, Field(ge=1.0, le=1e7)] = Field(
         1.0, description="heat flows this many times faster than the flow moves (-): 1 is physical; "
         "larger values show hours of melting in seconds of motion (visual effects)")
-    max_dt: PositiveFloat = Field(1e4, description="largest step when only heat runs (sph.frozen) (s); "
+    max_dt: Positive(MAX_DURATION) = Field(1e4, description="largest step when only heat runs (sph.frozen) (s); "
                                   "otherwise time.max_dt applies")
 
 
@@ -46,10 +47,10 @@ class Air(Strict):
 
 class EmitterBox(Strict):
     type: Literal["box"] = Field(description="an axis-aligned box")
-    lo: Vec3 = Field(description="lower corner (m)")
-    hi: Vec3 = Field(description="upper corner (m)")
+    lo: Vec3 = Field(description="lower corner (m); components at most 1e7 in magnitude")
+    hi: Vec3 = Field(description="upper corner (m); components at most 1e7 in magnitude")
 
-    _f = field_validator("lo", "hi")(_finite3)
+    _f = field_validator("lo", "hi")(bounded3(MAX_COORD))
 
     @model_validator(mode="after")
     def _ordered(self):
@@ -64,10 +65,10 @@ class EmitterBox(Strict):
 
 class EmitterSphere(Strict):
     type: Literal["sphere"] = Field(description="a sphere")
-    center: Vec3 = Field(description="centre (m)")
-    radius: PositiveFloat = Field(description="radius (m)")
+    center: Vec3 = Field(description="centre (m); components at most 1e7 in magnitude")
+    radius: Size = Field(description="radius (m)")
 
-    _f = field_validator("center")(_finite3)
+    _f = field_validator("center")(bounded3(MAX_COORD))
 
     @property
     def volume(self) -> float:
@@ -86,13 +87,13 @@ class Emitter(Strict):
         None, description="air in the region is driven to this temperature (degC)")
     power: Optional[Annotated[StrictFloat, Field(ge=0, le=1e9, allow_inf_nan=False)]] = Field(
         None, description="or: heat delivered to the air in the region (W), shared by volume")
-    relax_time: PositiveFloat = Field(
+    relax_time: Positive(MAX_DURATION) = Field(
         0.05, description="time constant of the drive toward temperature and push velocity (s)")
-    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="push velocity given to air in the region (m/s)")
+    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="push velocity given to air in the region (m/s); components at most 1e4 in magnitude")
     schedule: List[Tuple[StrictFloat, StrictFloat]] = Field(
         default_factory=list, description="on intervals [[t_on, t_off], ...] (s); empty = always on")
 
-    _f = field_validator("velocity")(_finite3)
+    _f = field_validator("velocity")(bounded3(MAX_SPEED))
 
     @model_validator(mode="after")
     def _source(self):

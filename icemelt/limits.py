@@ -1,0 +1,93 @@
+"""Sizes checked before anything is allocated, and warnings about sources that add
+nothing to a scene.
+
+The model builder's memory guard (:meth:`icemelt.builder.ModelBuilder.check_memory`)
+adds these to its particle and grid estimate. Every count here is a Python int, so a
+huge domain or a tiny spacing gives a huge number, never a wrapped int64.
+"""
+import logging
+import math
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+#: Lattice points the voxelizer can hold in one object's bounding box (int32 indices).
+VOXELIZE_MAX_POINTS = 2**31 - 1
+#: Nodes of the marching-cubes grid (int32 indices).
+SURFACE_MAX_NODES = 2**31 - 1
+#: Host bytes per marching-cubes node: accumulator vec4 and value, float32, plus sorting.
+SURFACE_BYTES_PER_NODE = 24
+#: Host bytes per lattice point of an object's box while it is voxelized (two int32).
+VOXELIZE_BYTES_PER_POINT = 8
+
+
+def lattice_points(extent, spacing: float) -> int:
+    """Lattice points of a box of edge lengths ``extent`` (m) at ``spacing`` (m)."""
+    return math.prod(int(math.ceil(float(e) / spacing)) + 1 for e in extent)
+
+
+def gib(n_bytes: int) -> str:
+    """``n_bytes`` in GiB, as text."""
+    return f"{n_bytes / 2**30:.1f}" if n_bytes < 2**70 else f"{n_bytes / 2**30:.3g}"
+
+
+def voxelize_bytes(scene, meshes, file: str) -> int:
+    """Most host memory voxelizing one of ``meshes`` (world meshes, m) takes (bytes);
+    raises SceneError for an object too large for the voxelizer at the spacing."""
+    from icemelt.scene.errors import SceneError
+
+    most = 0
+    for i, mesh in enumerate(meshes):
+        pts = lattice_points(mesh.extents, scene.spacing)
+        if pts > VOXELIZE_MAX_POINTS:
+            raise SceneError(file, f"objects[{i}]", f"spans {pts:.3g} lattice points at spacing "
+                             f"{scene.spacing:g} m, more than the voxelizer's "
+                             f"{VOXELIZE_MAX_POINTS}; make it smaller or the spacing larger")
+        most = max(most, VOXELIZE_BYTES_PER_POINT * pts)
+    return most
+
+
+def surface_bytes(scene, file: str) -> int:
+    """Host memory of one frame's marching-cubes grid over the whole domain (bytes); 0
+    when the run makes no surfaces (no path tracing, no mesh export). Raises
+    SceneError when the grid cannot be made at all (too many nodes)."""
+    from icemelt.scene.errors import SceneError
+    from icemelt.surface.field import SUPPORT, grid_spacing_for
+
+    if scene.render.mode != "path" and not set(scene.output.export) & {"mesh-ply", "obj"}:
+        return 0
+    s = float(scene.spacing)
+    cell = grid_spacing_for(s, scene.surface.grid_spacing)
+    ext = (np.asarray(scene.domain.hi) - np.asarray(scene.domain.lo)
+           + 2 * (SUPPORT * s + 1.5 * cell))
+    nodes = lattice_points(ext, cell)
+    if nodes > SURFACE_MAX_NODES:
+        raise SceneError(file, "surface.grid_spacing",
+                         f"a surface grid of cell {cell:g} m over the domain has {nodes:.3g} "
+                         f"nodes, more than {SURFACE_MAX_NODES}; use a larger "
+                         f"surface.grid_spacing")
+    return SURFACE_BYTES_PER_NODE * nodes
+
+
+def overlaps_domain(scene, lo, hi) -> bool:
+    """Whether the box [lo, hi] (m) overlaps the domain."""
+    return all(l < dh and h > dl for l, h, dl, dh in zip(lo, hi, scene.domain.lo, scene.domain.hi))
+
+
+def warn_emitters(scene) -> None:
+    """Log a warning for each emitter that can do nothing: a region wholly outside the
+    domain, or no air to act on (air.enabled false)."""
+    for i, em in enumerate(scene.emitters):
+        name = em.name or f"emitter{i}"
+        r = em.region
+        if r.type == "box":
+            lo, hi = r.lo, r.hi
+        else:
+            lo = tuple(c - r.radius for c in r.center)
+            hi = tuple(c + r.radius for c in r.center)
+        if not overlaps_domain(scene, lo, hi):
+            log.warning("emitter %s: its region lies wholly outside the domain; it does nothing",
+                        name)
+        elif not scene.air.enabled:
+            log.warning("emitter %s acts on air, but air.enabled is false: it does nothing", name)
