@@ -48,6 +48,40 @@ def mesh_name(mesh: trimesh.Trimesh) -> str:
     return str(meta.get("source") or meta.get("file_path") or meta.get("file_name") or "<mesh>")
 
 
+#: Leading bytes of common files that are not meshes, and what they are.
+_NOT_MESH_MAGIC = ((b"\x89PNG\r\n\x1a\n", "a PNG image"), (b"\xff\xd8\xff", "a JPEG image"),
+                   (b"GIF87a", "a GIF image"), (b"GIF89a", "a GIF image"),
+                   (b"BM", "a BMP image"), (b"II*\x00", "a TIFF image"), (b"MM\x00*", "a TIFF image"),
+                   (b"%PDF", "a PDF document"), (b"PK\x03\x04", "a zip archive"),
+                   (b"\x1f\x8b", "a gzip archive"), (b"\x7fELF", "a program (ELF)"),
+                   (b"#?RADIANCE", "an HDR image"), (b"v/1\x01", "an EXR image"))
+#: Formats that are text files (binary ply and stl exist, obj, off and gltf are text).
+_TEXT_FORMATS = ("obj", "off", "gltf")
+
+
+def _sniff(path: Path, ext: str) -> None:
+    """Raise MeshError when the file's first bytes show it is not a ``ext`` mesh: a
+    known other format (image, archive), or binary bytes in a text format."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError as e:
+        raise MeshError(f"{path}: cannot read file: {e.strerror or e}") from None
+    name = ext.upper()
+    for magic, what in _NOT_MESH_MAGIC:
+        if head.startswith(magic):
+            raise MeshError(f"{path}: not a valid {name} mesh: the file is {what}")
+    if ext in _TEXT_FORMATS:
+        try:
+            head.decode("utf-8")
+            binary = b"\x00" in head
+        except UnicodeDecodeError as e:
+            binary = e.start < len(head) - 4  # not a character cut at the end of the block
+        if binary:
+            raise MeshError(f"{path}: not a valid {name} mesh: {name} files are text, this file "
+                            f"holds binary data")
+
+
 def _flatten(loaded, path: Path) -> trimesh.Trimesh:
     """One Trimesh from whatever ``trimesh.load`` returned (Scene geometry concatenated)."""
     if isinstance(loaded, trimesh.Scene):
@@ -77,11 +111,15 @@ def load_mesh(path) -> trimesh.Trimesh:
     ext = path.suffix.lower().lstrip(".")
     if ext not in SUPPORTED_FORMATS:
         raise MeshError(f"{path}: unsupported mesh format '.{ext}' (use {', '.join(SUPPORTED_FORMATS)})")
+    _sniff(path, ext)
     try:
         loaded = trimesh.load(str(path), file_type=ext, process=True)
         mesh = _flatten(loaded, path)
     except MeshError:
         raise
+    except ImportError as err:  # trimesh's optional helpers: the file is not what it says
+        raise MeshError(f"{path}: could not read it as a {ext.upper()} mesh (its reader needed "
+                        f"the missing module {err.name or err}); is it really a {ext} file?") from err
     except Exception as err:  # trimesh raises many types on bad input; report one line
         raise MeshError(f"{path}: could not read {ext} file ({_one_line(err)})") from err
     if len(mesh.faces) == 0:

@@ -3,7 +3,8 @@
 The file holds :meth:`icemelt.solver.Simulation.state_dict` (numpy arrays and
 scalars) plus ``format_version``. It is written through a temporary file in the same
 folder and ``os.replace``, so a run killed while writing keeps the previous
-checkpoint intact.
+checkpoint intact. Reading checks every array (:func:`validate_state`) before the
+state goes near the solver: a bad kind index would address memory out of bounds.
 """
 from __future__ import annotations
 
@@ -65,10 +66,71 @@ def read_checkpoint(path) -> Dict:
     missing = [k for k in REQUIRED if k not in data]
     if missing:
         raise CheckpointError(f"{path}: not a checkpoint (no {', '.join(missing)})")
+    problem = validate_state(data)
+    if problem:
+        raise CheckpointError(f"{path}: not a valid checkpoint ({problem})")
     out: Dict = {}
     for k, v in data.items():
         out[k] = v.item() if v.ndim == 0 else v
     return out
+
+
+#: Per-particle arrays: name -> (trailing shape, "f" float or "i" integer, lowest value).
+_PER_PARTICLE = {"x": ((3,), "f", None), "v": ((3,), "f", None), "h": ((), "f", None),
+                 "T": ((), "f", None), "m": ((), "f", 0.0), "kind": ((), "i", 0),
+                 "obj": ((), "i", -1), "flags": ((), "i", 0), "body": ((), "i", -1)}
+#: Scalars: name -> ("f" float or "i" integer, lowest value, whether the lowest is excluded).
+_SCALARS = {"time": ("f", 0.0, False), "frame": ("i", 0, False), "steps": ("i", 0, False),
+            "dt": ("f", 0.0, True), "initial_ice_mass": ("f", 0.0, False),
+            "next_body_id": ("i", -1, False), "format_version": ("i", 1, False)}
+
+
+def _number_kind(a: np.ndarray) -> str:
+    if a.dtype == np.bool_:
+        return "b"
+    if np.issubdtype(a.dtype, np.integer):
+        return "i"
+    return "f" if np.issubdtype(a.dtype, np.floating) else "?"
+
+
+def validate_state(data: Mapping) -> str:
+    """What is wrong with a checkpoint's arrays (name -> numpy array), or "" when they
+    can be loaded: shapes (N, 3) / (N,) alike, integer kinds 0..3 and indices, finite
+    floats, non-negative masses, frame and steps >= 0, time >= 0, dt > 0."""
+    from icemelt.state import KIND_NAMES
+
+    n = None
+    for name, (tail, kind, lowest) in _PER_PARTICLE.items():
+        if name not in data:
+            continue
+        a = np.asarray(data[name])
+        if n is None:
+            n = a.shape[0] if a.ndim else -1
+        if a.shape != (n,) + tail or n < 0:
+            want = ", ".join(["N"] + [str(t) for t in tail])
+            return f"{name} has shape {a.shape}, expected ({want}) with N = {n}"
+        got = _number_kind(a)
+        if got != kind and not (kind == "f" and got == "i"):
+            return f"{name} holds {a.dtype} values, expected {'integers' if kind == 'i' else 'numbers'}"
+        if kind == "f" and not np.isfinite(a).all():
+            return f"{name} holds non-finite values"
+        if lowest is not None and a.size and a.min() < lowest:
+            return f"{name} holds {a.min()}, below {lowest}"
+    if "kind" in data and np.asarray(data["kind"]).size:
+        top = int(np.asarray(data["kind"]).max())
+        if top >= len(KIND_NAMES):
+            return f"kind holds {top}, not a kind (0..{len(KIND_NAMES) - 1})"
+    for name, (kind, lowest, strict) in _SCALARS.items():
+        if name not in data:
+            continue
+        a = np.asarray(data[name])
+        got = _number_kind(a)
+        if a.ndim != 0 or (got != kind and not (kind == "f" and got == "i")):
+            return f"{name} is not a single {'whole number' if kind == 'i' else 'number'}"
+        v = a.item()
+        if not np.isfinite(v) or v < lowest or (strict and v == lowest):
+            return f"{name} is {v}, expected {'>' if strict else '>='} {lowest}"
+    return ""
 
 
 def checkpoint_frame(path) -> int:

@@ -336,8 +336,29 @@ def load_run(run_root):
 
 
 def _read_npz(path) -> Dict[str, np.ndarray]:
-    with np.load(path) as d:
-        return {k: np.asarray(d[k]) for k in ("x", "kind", "obj")}
+    """x (N, 3), kind (N,) and obj (N,) of a particle file; raises RenderError naming
+    the file when it is truncated, not an npz archive or holds other arrays."""
+    from icemelt.state import KIND_NAMES
+
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            out = {k: np.asarray(d[k]) for k in ("x", "kind", "obj")}
+    except KeyError as e:
+        raise RenderError(f"{path}: not a particle file of icemelt run (no {e.args[0]!r})") from None
+    except Exception as e:  # zipfile.BadZipFile, ValueError, OSError, EOFError ...
+        raise RenderError(f"{path}: not a readable particle file ({type(e).__name__}: "
+                          f"{' '.join(str(e).split())[:160]})") from None
+    x, kind, obj = out["x"], out["kind"], out["obj"]
+    n = x.shape[0] if x.ndim == 2 else -1
+    if (x.shape != (n, 3) or kind.shape != (n,) or obj.shape != (n,)
+            or not np.issubdtype(x.dtype, np.floating) or not np.issubdtype(kind.dtype, np.integer)):
+        raise RenderError(f"{path}: not a particle file of icemelt run (arrays x {x.shape}, "
+                          f"kind {kind.shape}, obj {obj.shape})")
+    if not np.isfinite(x).all():
+        raise RenderError(f"{path}: particle positions are not finite")
+    if n and (kind.min() < 0 or kind.max() >= len(KIND_NAMES)):
+        raise RenderError(f"{path}: kind holds values outside 0..{len(KIND_NAMES) - 1}")
+    return out
 
 
 def rerender_run(run_root, *, mode: Optional[str] = None, spp: Optional[int] = None,
@@ -351,6 +372,8 @@ def rerender_run(run_root, *, mode: Optional[str] = None, spp: Optional[int] = N
     scene = loaded.scene
     if mode is None:
         mode = scene.render.mode if scene.render.mode != "none" else "path"
+    for _, npz in frames:  # every file readable before any picture is replaced
+        _read_npz(npz)
     renderer = FrameRenderer(loaded, mode, spp=spp, resolution=resolution)
     root = Path(run_root)
     (root / FRAMES_DIR).mkdir(parents=True, exist_ok=True)

@@ -131,9 +131,9 @@ def test_resume_checkpoint_of_another_scene(tmp_path, capsys):
     from icemelt.io.checkpoint import write_checkpoint
 
     run = _run_dir(tmp_path, "scene.yaml")
-    z = np.zeros(3)
+    z, zi = np.zeros(3), np.zeros(3, np.int32)
     write_checkpoint(run / "checkpoint.npz", dict(
-        x=np.zeros((3, 3)), v=np.zeros((3, 3)), h=z, T=z, m=z, kind=z, obj=z, flags=z,
+        x=np.zeros((3, 3)), v=np.zeros((3, 3)), h=z, T=z, m=z, kind=zi, obj=zi, flags=zi,
         time=0.0, frame=0, steps=0, dt=1e-3, initial_ice_mass=0.0))
     assert cli.main(["run", "--resume", str(run), "-q"]) == 2
     err = capsys.readouterr().err
