@@ -7,160 +7,26 @@ codes and the output folder.
 """
 from __future__ import annotations
 
-import argparse
 import contextlib
 import logging
 import math
-import signal
 import sys
 import time
 from pathlib import Path
 from typing import List, Optional, Sequence
 
-from icemelt import __version__, runtime
+from icemelt import runtime
+from icemelt.cli_args import UsageError, build_parser, default_scene
 from icemelt.io import RunDir, RunDirError
+from icemelt.interrupt import Interrupted, exit_code, signal_name, signals_raise
 from icemelt.io.run_dir import SCENE_FILE
-from icemelt.run import MESH_EXPORTS, PARTICLE_FORMATS
 from icemelt.scene import SceneError, load_scene, with_overrides
 
 log = logging.getLogger(__name__)
 
 EXIT_OK, EXIT_IO, EXIT_USAGE, EXIT_BLOWUP, EXIT_INTERRUPT = 0, 1, 2, 3, 130
-EXPORT_FORMATS = PARTICLE_FORMATS + MESH_EXPORTS
-RENDER_CHOICES = ("path", "raster", "none")
-MAX_FRAMES = 1_000_000  # as scene.time.frames allows
 _CPU_ARCHES = ("x64", "arm64")
 _GPU_ARCHES = ("cuda", "vulkan", "metal", "opengl", "gles", "dx11", "dx12", "amdgpu")
-
-
-def default_scene() -> Path:
-    """The shipped default scene, in the ``scenes/`` folder of the source tree."""
-    return Path(__file__).resolve().parents[1] / "scenes" / "dinosaur.yaml"
-
-
-class UsageError(Exception):
-    """A bad command line (message is one line)."""
-
-
-class _Parser(argparse.ArgumentParser):
-    """Argument errors raise UsageError instead of printing usage and exiting."""
-
-    def error(self, message):
-        raise UsageError(" ".join(str(message).split()))
-
-
-def _frames(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if not 1 <= n <= MAX_FRAMES:
-        raise argparse.ArgumentTypeError(f"must be between 1 and {MAX_FRAMES}, got {n}")
-    return n
-
-
-def _export(text: str) -> List[str]:
-    names = [w.strip().lower() for w in text.split(",") if w.strip()]
-    bad = [w for w in names if w not in EXPORT_FORMATS]
-    if bad or not names:
-        raise argparse.ArgumentTypeError(
-            f"unknown format {bad[0]!r} (choose from {', '.join(EXPORT_FORMATS)})" if bad
-            else f"give a comma-separated list of {', '.join(EXPORT_FORMATS)}")
-    return list(dict.fromkeys(names))
-
-
-def build_parser() -> argparse.ArgumentParser:
-    common = _Parser(add_help=False)
-    common.add_argument("--arch", choices=(runtime.AUTO,) + runtime.ARCHES, default=runtime.AUTO,
-                        help="Taichi backend (default: auto = CUDA or Metal when found, else cpu)")
-    common.add_argument("-v", "--verbose", action="store_true",
-                        help="log progress of the library (INFO) to stderr")
-    parser = _Parser(prog="icemelt", description="Particle simulation of ice melting in "
-                     "air and water, on Taichi.")
-    parser.add_argument("--version", action="version", version=f"icemelt {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-
-    run = sub.add_parser("run", parents=[common], help="simulate a scene and write its frames",
-                         description="Simulate SCENE and write out/<scene name>/.")
-    run.add_argument("scene", nargs="?", metavar="SCENE",
-                     help=f"scene YAML file (default: the shipped {default_scene().name})")
-    run.add_argument("--frames", type=_frames, metavar="N",
-                     help="number of output frames (default: from the scene's time section)")
-    run.add_argument("--out", metavar="DIR", help="parent folder of the run folder "
-                     "(default: the scene's output.dir)")
-    run.add_argument("--export", type=_export, metavar="FMT[,FMT]",
-                     help="files per frame: npz, ply (particles), mesh-ply, obj (surface "
-                          "meshes per kind), comma-separated (default: the scene's output.export)")
-    run.add_argument("--render", choices=RENDER_CHOICES, default=None,
-                     help="pictures per frame into frames/NNNNN.png and video.mp4: path "
-                          "(path tracer), raster (GGUI preview) or none (default: the "
-                          "scene's render.mode, none unless set)")
-    run.add_argument("--checkpoint-every", type=_frames, metavar="K",
-                     help="write checkpoint.npz every K frames, and at the end (default: the "
-                          "scene's output.checkpoint_every, 10)")
-    run.add_argument("--resume", metavar="RUN_DIR",
-                     help="continue the run in RUN_DIR from its checkpoint.npz, with its "
-                          "scene.yaml, up to the scene's frame count (or --frames N in all)")
-    run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    run.add_argument("--profile", action="store_true",
-                     help="synchronise the device after every solver stage, so the seconds "
-                          "per stage in log.jsonl are exact on a GPU (slower)")
-    run.set_defaults(func=cmd_run)
-
-    check = sub.add_parser("check", parents=[common],
-                           help="validate a scene and print its size and time step",
-                           description="Load and voxelize SCENE without simulating it.")
-    check.add_argument("scene", metavar="SCENE", help="scene YAML file")
-    check.set_defaults(func=cmd_check)
-
-    render = sub.add_parser("render", parents=[common],
-                            help="render a finished run again, without simulating",
-                            description="Render RUN_DIR/particles/NNNNN.npz into "
-                            "RUN_DIR/frames/NNNNN.png (and video.mp4) with RUN_DIR/scene.yaml.")
-    render.add_argument("run_dir", metavar="RUN_DIR", help="run folder written by icemelt run")
-    render.add_argument("--spp", type=_frames, metavar="N",
-                        help="samples per pixel (default: the scene's render.spp)")
-    render.add_argument("--resolution", type=_frames, nargs=2, metavar=("W", "H"),
-                        help="picture size in pixels (default: the scene's render.resolution)")
-    render.add_argument("--mode", choices=("path", "raster"), default=None,
-                        help="path (path tracer) or raster (GGUI preview) (default: the "
-                             "run's render.mode, path when that is none)")
-    render.set_defaults(func=cmd_render)
-
-    view = sub.add_parser("view", parents=[common], help="watch a scene in an interactive window",
-                          description="Simulate SCENE in a Taichi GGUI window: mouse orbits, "
-                          "pans and zooms; keys: space pause, n step, r reset, c colour, "
-                          "m surfaces, e emitters, arrows move the first emitter.")
-    view.add_argument("scene", nargs="?", metavar="SCENE",
-                      help=f"scene YAML file (default: the shipped {default_scene().name})")
-    view.add_argument("--resolution", type=_frames, nargs=2, metavar=("W", "H"),
-                      default=None, help="window size in pixels (default: 1280 720)")
-    view.add_argument("--offscreen", action="store_true",
-                      help="no window: draw --frames N frames into --out DIR/view_NNNNN.png")
-    view.add_argument("--frames", type=_frames, metavar="N", default=None,
-                      help="with --offscreen: frames to simulate and draw (default: 10)")
-    view.add_argument("--out", metavar="DIR", default=None,
-                      help="with --offscreen: folder of the pictures (default: view/)")
-    view.set_defaults(func=cmd_view)
-
-    plot = sub.add_parser("plot", parents=[common], help="plot a run's log.jsonl",
-                          description="Write PNG plots of RUN_DIR/log.jsonl against simulated "
-                          "time into RUN_DIR/plots/: melted fraction, thermal energy, mean "
-                          "temperature and particles per kind, wall time per stage.")
-    plot.add_argument("run_dir", metavar="RUN_DIR", help="run folder written by icemelt run")
-    plot.set_defaults(func=cmd_plot)
-
-    bench = sub.add_parser("bench", parents=[common], help="print throughput figures",
-                           description="Time the full solver step on dam-break tanks of "
-                           "N water particles (see docs/performance.md).")
-    bench.add_argument("--particles", type=_frames, nargs="+", metavar="N",
-                       default=[100_000], help="water particles per case (default: 100000)")
-    bench.add_argument("--steps", type=_frames, default=30, metavar="S",
-                       help="steps per timed window (default: 30)")
-    bench.add_argument("--repeat", type=_frames, default=3, metavar="R",
-                       help="timed windows per case, the fastest is shown (default: 3)")
-    bench.set_defaults(func=cmd_bench)
-    return parser
 
 
 # ---------------------------------------------------------------------- helpers
@@ -277,43 +143,60 @@ def cmd_run(args) -> int:
     loaded = _with_overrides(loaded, args.frames, None if resume else args.out, args.export,
                              args.render, args.checkpoint_every)
     scene = loaded.scene
+    if resume and args.overwrite:
+        raise UsageError("--overwrite cannot be used with --resume (the run continues)")
     if run_dir is None:
         run_dir = RunDir.for_scene(scene.output.dir, loaded.name)
+        earlier = run_dir.run_files()
+        if earlier and not args.overwrite:
+            hint = (f", or --resume {run_dir.root} to continue it"
+                    if run_dir.checkpoint.is_file() else "")
+            raise RunDirError(f"run folder {str(run_dir.root)!r} already holds a run "
+                              f"({', '.join(earlier)}); use --overwrite to replace it{hint}")
     n_frames = scene.time.n_frames
     if resume and int(state["frame"]) >= n_frames:
         print(f"icemelt: {run_dir.root} is already at frame {int(state['frame'])} of "
               f"{n_frames}; nothing to do (use --frames N for more)")
         return EXIT_OK
-    info = _start_taichi(args.arch)
-    run = Run(loaded, run_dir, state=state, profile=args.profile)
+    try:  # a signal before the run folder is touched abandons the run at once
+        info = _start_taichi(args.arch)
+        run = Run(loaded, run_dir, state=state, profile=args.profile)
+    except Interrupted as e:
+        print(f"icemelt: interrupted ({e.name}) before the run started; nothing was written "
+              f"to {run_dir.root}", file=sys.stderr)
+        return e.exit_code
     sim = run.sim
-    run.open()
-    log.info("running %s on %s: frames %d..%d, %d particles -> %s", loaded.name, info.arch,
-             sim.frame + 1, n_frames, sim.n, run_dir.root)
-    bar = tqdm(total=n_frames, initial=sim.frame, desc=loaded.name, unit="frame",
-               file=sys.stderr, disable=True if args.quiet else None, dynamic_ncols=True)
-
-    def progress(p):
-        bar.set_postfix_str(f"t={p.time:.3f} s, {p.n_particles} particles, "
-                            f"{p.steps_per_s:.0f} steps/s", refresh=False)
-        bar.update(1)
-
+    bar = None
     try:
+        # from here a first signal lets open() and the frame in progress finish
         with StopSignals() as stop:
+            run.open()
+            log.info("running %s on %s: frames %d..%d, %d particles -> %s", loaded.name,
+                     info.arch, sim.frame + 1, n_frames, sim.n, run_dir.root)
+            bar = tqdm(total=n_frames, initial=sim.frame, desc=loaded.name, unit="frame",
+                       file=sys.stderr, disable=True if args.quiet else None,
+                       dynamic_ncols=True)
+
+            def progress(p):
+                bar.set_postfix_str(f"t={p.time:.3f} s, {p.n_particles} particles, "
+                                    f"{p.steps_per_s:.0f} steps/s", refresh=False)
+                bar.update(1)
+
             res = run.run(progress, stop)
-    except KeyboardInterrupt:
-        bar.close()
+    except KeyboardInterrupt as e:  # a second Ctrl-C
+        if bar is not None:
+            bar.close()
         print(f"icemelt: interrupted at frame {sim.frame}; {run.written_summary()}; "
               f"checkpoint of frame {run.written.checkpoint_frame}; {_resume_hint(run_dir)}",
               file=sys.stderr)
-        return EXIT_INTERRUPT
+        return exit_code(e)
     bar.close()
     if res.status == "blowup":
         print(f"{_blowup_line(res.error)}; last good checkpoint {run_dir.checkpoint} (frame "
               f"{run.written.checkpoint_frame}); {run.written_summary()}", file=sys.stderr)
         return EXIT_BLOWUP
     if res.status == "interrupted":
-        name = signal.Signals(res.signum).name if res.signum else "signal"
+        name = signal_name(res.signum) if res.signum else "signal"
         print(f"icemelt: interrupted after frame {sim.frame} of {n_frames}, checkpoint saved "
               f"({name}); {_resume_hint(run_dir)}", file=sys.stderr)
         return 128 + int(res.signum or 2)
@@ -419,8 +302,25 @@ def _fail(err, code: int = EXIT_USAGE) -> int:
     return code
 
 
+COMMANDS = {"run": cmd_run, "check": cmd_check, "render": cmd_render, "view": cmd_view,
+            "plot": cmd_plot, "bench": cmd_bench}
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Run the command line on ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
+    """Run the command line on ``argv`` (default ``sys.argv[1:]``); returns the exit code.
+
+    SIGINT, SIGTERM and SIGHUP end any command with one line and 128 + the signal's
+    number (the run loop first finishes its frame and saves a checkpoint)."""
+    with signals_raise():
+        try:
+            return _main(argv)
+        except KeyboardInterrupt as e:
+            name = signal_name(exit_code(e) - 128)
+            print(f"icemelt: interrupted ({name})", file=sys.stderr)
+            return exit_code(e)
+
+
+def _main(argv: Optional[Sequence[str]]) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(None if argv is None else list(argv))
@@ -431,12 +331,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     user_errors = _user_errors()
     with _logging(args.verbose):
         try:
-            return args.func(args)
+            return COMMANDS[args.command](args)
         except user_errors as e:
             return _fail(e)
         except OSError as e:
             where = f" {e.filename}" if getattr(e, "filename", None) else ""
             return _fail(f"I/O error{where}: {e.strerror or e}", EXIT_IO)
-        except KeyboardInterrupt:
-            print("icemelt: interrupted", file=sys.stderr)
-            return EXIT_INTERRUPT

@@ -2,6 +2,13 @@
 
 Backends: ``cpu`` (x64/arm64), ``gpu`` (best available GPU, CPU fallback),
 ``cuda``, ``vulkan``, ``metal``. Default precision is f32.
+
+A GPU backend is first started in a child process (:func:`probe`): on a machine
+without a working driver ``ti.init`` can crash the process (a segmentation fault)
+instead of raising, and a crashed child only means "not available here". Taichi's
+own log lines (``[W] ...``, written by its C++ logger straight to the process's
+stderr) are kept off the terminal: warnings only with INFO logging on, and what
+``ti.init`` prints goes to this module's log.
 """
 from __future__ import annotations
 
@@ -9,7 +16,12 @@ import contextlib
 import io
 import logging
 import os
+import signal
+import subprocess
+import sys
+import tempfile
 from dataclasses import dataclass
+from typing import Optional, Tuple
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +60,94 @@ class BackendUnavailable(RuntimeError):
     """Raised when the requested backend cannot be started."""
 
 
+_GPU_REQUESTS = ("gpu", "cuda", "vulkan", "metal")
+_CPU_NAMES = ("x64", "arm64")
+#: What the probe runs in a child Python: start Taichi on argv[1], run one kernel,
+#: print the backend it got.
+PROBE_CODE = """\
+import os, sys
+os.environ["ENABLE_TAICHI_HEADER_PRINT"] = "False"
+import taichi as ti
+ti.init(arch=getattr(ti, sys.argv[1]), log_level=ti.ERROR, offline_cache=False)
+f = ti.field(ti.f32, shape=4)
+f.fill(1.0)
+assert float(f.to_numpy().sum()) == 4.0
+print("icemelt-probe-arch=" + str(ti.lang.impl.current_cfg().arch).split(".")[-1])
+"""
+
+
+def probe(arch: str, *, timeout: float = 120.0, code: str = PROBE_CODE) -> Tuple[Optional[str], str]:
+    """Start Taichi on ``arch`` in a child Python and run one kernel there.
+
+    Returns (the backend Taichi chose, e.g. ``cuda`` or ``x64`` after a fallback, "")
+    or (None, why) when the child crashed, failed or took longer than ``timeout`` (s).
+    """
+    try:
+        r = subprocess.run([sys.executable, "-c", code, arch], capture_output=True, text=True,
+                           timeout=timeout, stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        return None, f"it did not start within {timeout:g} s"
+    except OSError as e:
+        return None, f"the probe could not run ({e.strerror or e})"
+    if r.returncode < 0:
+        try:
+            name = signal.Signals(-r.returncode).name
+        except ValueError:
+            name = f"signal {-r.returncode}"
+        return None, f"starting it crashed the process ({name})"
+    for line in reversed(r.stdout.splitlines()):
+        if line.startswith("icemelt-probe-arch="):
+            if r.returncode == 0:
+                return line.split("=", 1)[1].strip(), ""
+    tail = " ".join(r.stderr.split())[-200:]
+    return None, f"starting it failed (exit {r.returncode}{': ' + tail if tail else ''})"
+
+
+def _resolve_gpu(arch: str) -> str:
+    """The backend to start in this process for a GPU request: the one the probe found,
+    ``cpu`` for ``gpu`` when there is no usable GPU; raises BackendUnavailable for
+    cuda, vulkan or metal when that backend does not work here."""
+    got, why = probe(arch)
+    if arch == "gpu":
+        if got is None or got in _CPU_NAMES:
+            log.warning("no usable GPU backend%s; using the CPU", f" ({why})" if why else "")
+            return "cpu"
+        return got if got in ARCHES else "gpu"
+    if got is None:
+        raise BackendUnavailable(f"backend {arch!r} is not available here: {why}")
+    if got != arch:
+        raise BackendUnavailable(f"backend {arch!r} is not available here (Taichi falls back "
+                                 f"to {got})")
+    return arch
+
+
+@contextlib.contextmanager
+def _native_output_logged():
+    """Send what native code writes to file descriptors 1 and 2 meanwhile (Taichi's
+    C++ logger, its banner) to this module's log at INFO, not to the terminal."""
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = (os.dup(1), os.dup(2))
+    except (OSError, ValueError):
+        yield
+        return
+    with tempfile.TemporaryFile() as tmp:
+        try:
+            os.dup2(tmp.fileno(), 1)
+            os.dup2(tmp.fileno(), 2)
+            yield
+        finally:
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+            tmp.seek(0)
+            for line in tmp.read().decode("utf-8", "replace").splitlines():
+                if line.strip():
+                    log.info("taichi: %s", line.strip())
+
+
 def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False,
          device_memory_GB: float | None = None) -> RuntimeInfo:
     """Start (or restart) Taichi on ``arch``.
@@ -64,27 +164,31 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False,
             return init("cpu", threads=threads, debug=debug)
     if arch not in ARCHES:
         raise ValueError(f"unknown arch {arch!r}; choose one of {AUTO}, {', '.join(ARCHES)}")
+    requested = arch
+    if arch in _GPU_REQUESTS:
+        arch = _resolve_gpu(arch)
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
     import taichi as ti
 
     ti_arch = {"cpu": ti.cpu, "gpu": ti.gpu, "cuda": ti.cuda,
                "vulkan": ti.vulkan, "metal": ti.metal}[arch]
     kwargs = dict(arch=ti_arch, default_fp=ti.f32, default_ip=ti.i32,
-                  log_level=ti.WARN, debug=debug, offline_cache=True,
+                  log_level=ti.WARN if log.isEnabledFor(logging.INFO) else ti.ERROR,
+                  debug=debug, offline_cache=True,
                   random_seed=0)
     if threads is not None:
         kwargs["cpu_max_num_threads"] = int(threads)
     if device_memory_GB is not None:
         kwargs["device_memory_GB"] = float(device_memory_GB)
     # ti.init prints "Starting on arch=..." with print(); keep the library quiet.
-    with contextlib.redirect_stdout(io.StringIO()):
+    with contextlib.redirect_stdout(io.StringIO()), _native_output_logged():
         ti.init(**kwargs)
     got = ti.lang.impl.current_cfg().arch
     name = str(got).split(".")[-1]
     if arch in ("cuda", "vulkan", "metal") and name != arch:
         raise BackendUnavailable(f"backend {arch!r} is not available here (Taichi fell back to {name})")
     info = current()
-    info = RuntimeInfo(arch=info.arch, requested=arch, threads=info.threads)
+    info = RuntimeInfo(arch=info.arch, requested=requested, threads=info.threads)
     log.info("taichi started on %s (%d CPU threads)", info.arch, info.threads)
     return info
 

@@ -1,0 +1,142 @@
+"""The ``icemelt`` command line's arguments: the parser, its checks and the errors
+it raises. :mod:`icemelt.cli` runs the commands; docs/cli.md describes every flag.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import List
+
+from icemelt import __version__, runtime
+from icemelt.run import MESH_EXPORTS, PARTICLE_FORMATS
+
+EXPORT_FORMATS = PARTICLE_FORMATS + MESH_EXPORTS
+RENDER_CHOICES = ("path", "raster", "none")
+MAX_FRAMES = 1_000_000  # as scene.time.frames allows
+
+
+def default_scene() -> Path:
+    """The shipped default scene, in the ``scenes/`` folder of the source tree."""
+    return Path(__file__).resolve().parents[1] / "scenes" / "dinosaur.yaml"
+
+
+class UsageError(Exception):
+    """A bad command line (message is one line)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """Argument errors raise UsageError instead of printing usage and exiting."""
+
+    def error(self, message):
+        raise UsageError(" ".join(str(message).split()))
+
+
+def _frames(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 1 <= n <= MAX_FRAMES:
+        raise argparse.ArgumentTypeError(f"must be between 1 and {MAX_FRAMES}, got {n}")
+    return n
+
+
+def _export(text: str) -> List[str]:
+    names = [w.strip().lower() for w in text.split(",") if w.strip()]
+    bad = [w for w in names if w not in EXPORT_FORMATS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown format {bad[0]!r} (choose from {', '.join(EXPORT_FORMATS)})" if bad
+            else f"give a comma-separated list of {', '.join(EXPORT_FORMATS)}")
+    return list(dict.fromkeys(names))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    common = _Parser(add_help=False)
+    common.add_argument("--arch", choices=(runtime.AUTO,) + runtime.ARCHES, default=runtime.AUTO,
+                        help="Taichi backend (default: auto = CUDA or Metal when found, else cpu)")
+    common.add_argument("-v", "--verbose", action="store_true",
+                        help="log progress of the library (INFO) to stderr")
+    parser = _Parser(prog="icemelt", description="Particle simulation of ice melting in "
+                     "air and water, on Taichi.")
+    parser.add_argument("--version", action="version", version=f"icemelt {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    run = sub.add_parser("run", parents=[common], help="simulate a scene and write its frames",
+                         description="Simulate SCENE and write out/<scene name>/.")
+    run.add_argument("scene", nargs="?", metavar="SCENE",
+                     help=f"scene YAML file (default: the shipped {default_scene().name})")
+    run.add_argument("--frames", type=_frames, metavar="N",
+                     help="number of output frames (default: from the scene's time section)")
+    run.add_argument("--out", metavar="DIR", help="parent folder of the run folder "
+                     "(default: the scene's output.dir)")
+    run.add_argument("--export", type=_export, metavar="FMT[,FMT]",
+                     help="files per frame: npz, ply (particles), mesh-ply, obj (surface "
+                          "meshes per kind), comma-separated (default: the scene's output.export)")
+    run.add_argument("--render", choices=RENDER_CHOICES, default=None,
+                     help="pictures per frame into frames/NNNNN.png and video.mp4: path "
+                          "(path tracer), raster (GGUI preview) or none (default: the "
+                          "scene's render.mode, none unless set)")
+    run.add_argument("--checkpoint-every", type=_frames, metavar="K",
+                     help="write checkpoint.npz every K frames, and at the end (default: the "
+                          "scene's output.checkpoint_every, 10)")
+    run.add_argument("--resume", metavar="RUN_DIR",
+                     help="continue the run in RUN_DIR from its checkpoint.npz, with its "
+                          "scene.yaml, up to the scene's frame count (or --frames N in all)")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace the run already in out/<scene name>/ (without it, a "
+                          "folder holding a run is refused)")
+    run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--profile", action="store_true",
+                     help="synchronise the device after every solver stage, so the seconds "
+                          "per stage in log.jsonl are exact on a GPU (slower)")
+
+    check = sub.add_parser("check", parents=[common],
+                           help="validate a scene and print its size and time step",
+                           description="Load and voxelize SCENE without simulating it.")
+    check.add_argument("scene", metavar="SCENE", help="scene YAML file")
+
+    render = sub.add_parser("render", parents=[common],
+                            help="render a finished run again, without simulating",
+                            description="Render RUN_DIR/particles/NNNNN.npz into "
+                            "RUN_DIR/frames/NNNNN.png (and video.mp4) with RUN_DIR/scene.yaml.")
+    render.add_argument("run_dir", metavar="RUN_DIR", help="run folder written by icemelt run")
+    render.add_argument("--spp", type=_frames, metavar="N",
+                        help="samples per pixel (default: the scene's render.spp)")
+    render.add_argument("--resolution", type=_frames, nargs=2, metavar=("W", "H"),
+                        help="picture size in pixels (default: the scene's render.resolution)")
+    render.add_argument("--mode", choices=("path", "raster"), default=None,
+                        help="path (path tracer) or raster (GGUI preview) (default: the "
+                             "run's render.mode, path when that is none)")
+
+    view = sub.add_parser("view", parents=[common], help="watch a scene in an interactive window",
+                          description="Simulate SCENE in a Taichi GGUI window: mouse orbits, "
+                          "pans and zooms; keys: space pause, n step, r reset, c colour, "
+                          "m surfaces, e emitters, arrows move the first emitter.")
+    view.add_argument("scene", nargs="?", metavar="SCENE",
+                      help=f"scene YAML file (default: the shipped {default_scene().name})")
+    view.add_argument("--resolution", type=_frames, nargs=2, metavar=("W", "H"),
+                      default=None, help="window size in pixels (default: 1280 720)")
+    view.add_argument("--offscreen", action="store_true",
+                      help="no window: draw --frames N frames into --out DIR/view_NNNNN.png")
+    view.add_argument("--frames", type=_frames, metavar="N", default=None,
+                      help="with --offscreen: frames to simulate and draw (default: 10)")
+    view.add_argument("--out", metavar="DIR", default=None,
+                      help="with --offscreen: folder of the pictures (default: view/)")
+
+    plot = sub.add_parser("plot", parents=[common], help="plot a run's log.jsonl",
+                          description="Write PNG plots of RUN_DIR/log.jsonl against simulated "
+                          "time into RUN_DIR/plots/: melted fraction, thermal energy, mean "
+                          "temperature and particles per kind, wall time per stage.")
+    plot.add_argument("run_dir", metavar="RUN_DIR", help="run folder written by icemelt run")
+
+    bench = sub.add_parser("bench", parents=[common], help="print throughput figures",
+                           description="Time the full solver step on dam-break tanks of "
+                           "N water particles (see docs/performance.md).")
+    bench.add_argument("--particles", type=_frames, nargs="+", metavar="N",
+                       default=[100_000], help="water particles per case (default: 100000)")
+    bench.add_argument("--steps", type=_frames, default=30, metavar="S",
+                       help="steps per timed window (default: 30)")
+    bench.add_argument("--repeat", type=_frames, default=3, metavar="R",
+                       help="timed windows per case, the fastest is shown (default: 3)")
+    return parser
