@@ -136,6 +136,8 @@ def cmd_run(args) -> int:
     from icemelt.run import Run, StopSignals
 
     resume = args.resume is not None
+    if resume and args.overwrite:
+        raise UsageError("--overwrite cannot be used with --resume (the run continues)")
     if resume:
         loaded, run_dir, state = _prepare_resume(args)
     else:
@@ -143,8 +145,6 @@ def cmd_run(args) -> int:
     loaded = _with_overrides(loaded, args.frames, None if resume else args.out, args.export,
                              args.render, args.checkpoint_every)
     scene = loaded.scene
-    if resume and args.overwrite:
-        raise UsageError("--overwrite cannot be used with --resume (the run continues)")
     if run_dir is None:
         run_dir = RunDir.for_scene(scene.output.dir, loaded.name)
         earlier = run_dir.run_files()

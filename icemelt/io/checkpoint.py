@@ -41,8 +41,10 @@ def write_checkpoint(path, state: Mapping) -> Path:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         tmp.unlink(missing_ok=True)
+        if isinstance(e, OSError) and e.filename is None:  # a full disk names no file
+            raise OSError(e.errno, e.strerror or str(e), str(path)) from e
         raise
     log.info("checkpoint of frame %s written to %s", int(arrays["frame"]), path)
     return path

@@ -53,8 +53,10 @@ def _atomic_write(path: Path, write: Callable) -> None:
         with open(tmp, "wb") as f:
             write(f)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         tmp.unlink(missing_ok=True)
+        if isinstance(e, OSError) and e.filename is None:  # a full disk names no file
+            raise OSError(e.errno, e.strerror or str(e), str(path)) from e
         raise
 
 

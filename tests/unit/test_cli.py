@@ -90,13 +90,14 @@ def test_run_writes_scene_log_and_frames(tmp_path, capsys):
 
 def test_run_every_default_out_and_rerun(tmp_path, monkeypatch, capsys):
     """output.every thins the frame files; output.dir is taken from the working
-    directory; a second run into the same folder replaces the first one's frames."""
+    directory; a second run into the same folder (with --overwrite) replaces the
+    first one's frames."""
     monkeypatch.chdir(tmp_path)
     scene = _scene(tmp_path, TINY + "output: {every: 2}\n")
     run = tmp_path / "out" / "tiny"
     (run / "particles").mkdir(parents=True)
     (run / "particles" / "00009.npz").write_text("stale")
-    assert cli.main(["run", str(scene), "--frames", "3"]) == 0
+    assert cli.main(["run", str(scene), "--frames", "3", "--overwrite"]) == 0
     assert sorted(p.name for p in (run / "particles").iterdir()) == ["00000.npz", "00002.npz"]
     assert len(read_log(run / "log.jsonl")) == 3
 

@@ -86,6 +86,41 @@ SCENE_CASES = [
      ["check", str(_mesh_scene(t, "g.obj"))], ["g.obj"]),
     ("mesh_open", lambda t: _write(t, "tri.obj", "v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nf 1 2 3\n") and
      ["check", str(_mesh_scene(t, "tri.obj"))], ["tri.obj"]),
+    # non-physical magnitudes and inconsistent times, refused by the schema
+    ("radius_huge", lambda t: ["check", str(_write(t, "s.yaml", TINY + "objects:\n  - {kind: ice, "
+                                                   "primitive: {type: sphere, radius: 1e300}}\n"))],
+     ["s.yaml", "objects[0].primitive.radius"]),
+    ("gravity_huge", lambda t: ["check", str(_write(t, "s.yaml", TINY + "gravity: [0, 0, 1e300]\n"))],
+     ["s.yaml", "gravity"]),
+    ("velocity_huge", lambda t: ["check", str(_write(t, "s.yaml", TINY.replace(
+        "hi: [0.1, 0.2, 0.1]}", "hi: [0.1, 0.2, 0.1], velocity: [1e300, 0, 0]}")))],
+     ["s.yaml", "water_blocks[0].velocity"]),
+    ("duration_huge", lambda t: ["check", str(_write(t, "s.yaml", TINY.replace("frames: 2", "duration: 1e300")))],
+     ["s.yaml", "time.duration"]),
+    ("duration_too_many_frames", lambda t: ["check", str(_write(t, "s.yaml", TINY.replace(
+        "frames: 2", "duration: 1e5")))], ["s.yaml", "time", "frames"]),
+    ("frames_bool", lambda t: ["check", str(_write(t, "s.yaml", TINY.replace("frames: 2", "frames: true")))],
+     ["s.yaml", "time.frames"]),
+    ("min_dt_above_max_dt", lambda t: ["check", str(_write(t, "s.yaml", TINY.replace(
+        "fps: 30}", "fps: 30, min_dt: 0.01, max_dt: 0.001}")))], ["s.yaml", "min_dt", "max_dt"]),
+    ("name_surrogate", lambda t: ["check", str(_write(t, "s.yaml", TINY.replace("name: tiny", 'name: "\\ud800"')))],
+     ["s.yaml", "name", "printable"]),
+    ("name_300_chars", lambda t: ["check", str(_write(t, "s.yaml", TINY.replace("name: tiny", "name: " + "n" * 300)))],
+     ["s.yaml", "name", "100"]),
+    # sizes the memory guard must see before anything is allocated
+    ("guard_no_int64_wrap", lambda t: ["check", str(_write(t, "s.yaml", "domain: {lo: [0, 0, 0], hi: "
+                                                          "[3e6, 3e6, 3e6]}\nspacing: 1.0\nair: {enabled: true}\n"))],
+     ["s.yaml", "spacing", "GiB", "27000108000144000064 particles"]),
+    ("surface_grid_too_fine", lambda t: ["check", str(_write(t, "s.yaml", TINY + "surface: {grid_spacing: 1e-7}\n"
+                                                            "output: {export: [obj]}\n"))],
+     ["s.yaml", "surface.grid_spacing"]),
+    ("object_too_large_to_voxelize", lambda t: ["check", str(_write(t, "s.yaml", TINY + "objects:\n  - {kind: ice, "
+                                                                   "primitive: {type: sphere, radius: 1e5}}\n"))],
+     ["s.yaml", "objects[0]", "voxelizer"]),
+    ("mesh_is_png", lambda t: _write(t, "p.obj", b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 4) and
+     ["check", str(_mesh_scene(t, "p.obj"))], ["p.obj", "PNG image"]),
+    ("mesh_binary_obj", lambda t: _write(t, "b.obj", bytes(range(128, 256)) * 8) and
+     ["check", str(_mesh_scene(t, "b.obj"))], ["b.obj", "binary"]),
 ]
 
 ARG_CASES = [
@@ -106,6 +141,10 @@ ARG_CASES = [
     ("plot_not_run_dir", lambda t: ["plot", str(t)], ["{tmp}", "log.jsonl"]),
     ("plot_garbage_log", lambda t: (_run_dir(t) / "log.jsonl").write_bytes(b"\xff\xfe{\n{") and
      ["plot", str(t / "run")], ["log.jsonl"]),
+    ("run_surface_grid_via_export", lambda t: ["run", str(_write(t, "s.yaml", TINY + "surface: {grid_spacing: 1e-7}\n")),
+                                               "--export", "obj", "--out", str(t / "out")], ["surface.grid_spacing"]),
+    ("overwrite_with_resume", lambda t: ["run", "--resume", str(_run_dir(t, "scene.yaml")), "--overwrite"],
+     ["--overwrite"]),
     ("view_frames_without_offscreen", lambda t: ["view", str(_write(t, "s.yaml", TINY)), "--out", "x"],
      ["--offscreen"]),
 ]
