@@ -22,6 +22,8 @@ from icemelt.scene.thermal_schema import Air, Emitter, Heat
 
 #: Longest scene or object name (characters).
 MAX_NAME = 100
+#: Smallest particle spacing (m).
+MIN_SPACING = 1e-6
 
 
 class Domain(Strict):
@@ -247,7 +249,7 @@ class Scene(Strict):
     name: Optional[str] = Field(None, description="scene name, used for the run folder: at most 100 printable characters, no '/', '\\', '.' or '..'; default: the file name without extension (made such a name)")
     description: str = Field("", description="free text")
     domain: Domain = Field(default_factory=Domain, description="simulation box")
-    spacing: Annotated[StrictFloat, Field(ge=1e-6, le=10.0, allow_inf_nan=False)] = Field(0.02, description="particle spacing (m)")
+    spacing: Annotated[StrictFloat, Field(gt=0, le=10.0, allow_inf_nan=False)] = Field(0.02, description="particle spacing (m), at least 1e-6")
     gravity: Vec3 = Field((0.0, 0.0, -9.81), description="gravitational acceleration (m/s^2), z up; components at most 1e4 in magnitude")
     time: Time = Field(default_factory=Time, description="time and frames")
     sph: SPH = Field(default_factory=SPH, description="SPH settings")
@@ -274,6 +276,8 @@ class Scene(Strict):
 
     @model_validator(mode="after")
     def _spacing_vs_domain(self):
+        if self.spacing < MIN_SPACING:  # lattice indices must fit int64 (MAX_COORD / spacing)
+            raise ValueError(f"spacing ({self.spacing:g} m) must be at least {MIN_SPACING:g} m")
         ext = [h - l for l, h in zip(self.domain.lo, self.domain.hi)]
         if self.spacing * 4 > min(ext):
             raise ValueError(

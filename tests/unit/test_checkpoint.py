@@ -57,8 +57,11 @@ def _sim_only(records):
 
 def test_checkpoint_file_roundtrip_and_atomic(tmp_path):
     state = {"x": np.arange(6, dtype=np.float32).reshape(2, 3), "frame": 3, "time": 0.1}
-    for k in ("v", "h", "T", "m", "kind", "obj", "flags"):
+    state["v"] = np.zeros((2, 3), np.float32)
+    for k in ("h", "T", "m"):
         state[k] = np.zeros(2)
+    for k in ("kind", "obj", "flags"):
+        state[k] = np.zeros(2, np.int32)
     state.update(steps=7, dt=1e-3, initial_ice_mass=0.5)
     path = write_checkpoint(tmp_path / "checkpoint.npz", state)
     back = read_checkpoint(path)
@@ -160,7 +163,7 @@ def test_blow_up_keeps_last_good_checkpoint(tmp_path, capsys, monkeypatch):
 
 
 def test_blow_up_in_stage_dt(tmp_path, capsys):
-    scene = _scene(tmp_path, WARM.replace("fps: 30}", "fps: 30, min_dt: 0.01}"))
+    scene = _scene(tmp_path, WARM.replace("fps: 30}", "fps: 30, min_dt: 0.01, max_dt: 0.01}"))
     assert cli.main(["run", str(scene), "--out", str(tmp_path / "o"), "-q"]) == 3
     err = capsys.readouterr().err
     assert "stage dt" in err and "(frame 0)" in err and len(err.splitlines()) == 1

@@ -175,7 +175,7 @@ def test_check_prints_plan_counts(tmp_path, capsys, monkeypatch):
 
 def test_blow_up_exits_3_and_keeps_files(tmp_path, capsys):
     # time.min_dt above the first dt stops the run after its first step
-    scene = _scene(tmp_path, TINY.replace("fps: 30}", "fps: 30, min_dt: 0.01}"))
+    scene = _scene(tmp_path, TINY.replace("fps: 30}", "fps: 30, min_dt: 0.01, max_dt: 0.01}"))
     assert cli.main(["run", str(scene), "--out", str(tmp_path / "out")]) == 3
     err = capsys.readouterr().err
     assert "Traceback" not in err and err.startswith("icemelt: error: blow-up")

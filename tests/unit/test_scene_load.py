@@ -302,7 +302,7 @@ def test_docs_list_every_field_of_every_model():
 
 def test_docs_show_nested_defaults_and_required():
     text = scene_docs.render()
-    assert "| `materials.water.density` | number > 0 | `999.84` |" in text
+    assert "| `materials.water.density` | number > 0, <= 100000.0 | `999.84` |" in text
     assert "| `objects[].kind` | one of `ice`, `water`, `solid`, `air` | *required* |" in text
 
 
