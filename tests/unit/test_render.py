@@ -363,8 +363,9 @@ def test_cli_run_render_path_then_render_again(tmp_path, capsys):
     again = iio.imread(run / "frames" / "00002.png")
     assert again.shape == (24, 32, 3)
 
-    # A new run without pictures removes the old ones, so the folder never mixes runs.
-    rc = cli.main(["run", str(scene), "--frames", "1", "--out", str(out), "--quiet"])
+    # A new run (--overwrite) without pictures removes the old ones, so the folder never
+    # mixes runs.
+    rc = cli.main(["run", str(scene), "--frames", "1", "--out", str(out), "--quiet", "--overwrite"])
     assert rc == 0
     assert not (run / "video.mp4").exists()
     assert not any((run / "frames").iterdir()) and not any((run / "meshes").iterdir())
