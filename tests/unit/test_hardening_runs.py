@@ -395,3 +395,25 @@ def test_disk_full_mid_write_keeps_earlier_files(tmp_path, capsys, monkeypatch, 
     # the run goes on from its last good checkpoint
     assert cli.main(["run", "--resume", str(run), "--frames", "3", "-q"]) == 0
     assert [r["frame"] for r in read_log(run / "log.jsonl")] == [1, 2, 3]
+
+
+# ------------------------------------------------------------------ warnings
+
+
+def test_sources_that_add_nothing_are_warned_about(tmp_path, capsys):
+    """Bug: a water block or emitter wholly outside the domain, and an emitter in a
+    scene without air, were silent."""
+    scene = _scene(tmp_path, TINY + textwrap.dedent("""\
+          - {lo: [5, 5, 5], hi: [6, 6, 6]}
+        emitters:
+          - {name: lamp, region: {type: box, lo: [0, 0, 0], hi: [0.1, 0.1, 0.1]}, temperature: 50}
+          - {name: far, region: {type: sphere, center: [9, 9, 9], radius: 0.1}, power: 5}
+        """))
+    assert cli.main(["check", str(scene)]) == 0
+    warnings = capsys.readouterr().err.splitlines()
+    assert all(w.startswith("icemelt: WARNING: ") for w in warnings), warnings
+    text = "\n".join(warnings)
+    assert "water_blocks[1] lies wholly outside the domain" in text
+    assert "emitter far: its region lies wholly outside the domain" in text
+    assert "emitter lamp acts on air, but air.enabled is false" in text
+    assert "water_blocks[0]" not in text and len(warnings) == 3
