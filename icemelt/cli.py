@@ -224,6 +224,23 @@ def cmd_render(args) -> int:
     return EXIT_OK
 
 
+def cmd_export(args) -> int:
+    from icemelt.io.interop import check_formats, export_run
+    from icemelt.render.frames import load_run
+
+    check_formats(args.format)
+    load_run(args.run_dir)  # a bad RUN_DIR fails before Taichi starts
+    if "usd" in args.format:  # surfaces are marching cubes in Taichi
+        _start_taichi(args.arch)
+    t0 = time.perf_counter()
+    res = export_run(args.run_dir, args.format)
+    n = len(res.frames)
+    print(f"icemelt: exported {n} frame{'s' if n != 1 else ''} ({', '.join(res.files)}) in "
+          f"{time.perf_counter() - t0:.2f} s")
+    print(f"output: {', '.join(str(p) for p in res.files.values())}")
+    return EXIT_OK
+
+
 def cmd_plot(args) -> int:
     from icemelt.io.plots import plot_run
 
@@ -291,10 +308,11 @@ def _user_errors() -> tuple:
     """Exceptions that mean bad input: one line on stderr, exit 2, no traceback."""
     from icemelt.geometry.meshio import MeshError
     from icemelt.io.checkpoint import CheckpointError
+    from icemelt.io.interop import ExportError
     from icemelt.render import RenderError
 
     return (UsageError, SceneError, MeshError, runtime.BackendUnavailable, RunDirError,
-            RenderError, CheckpointError)
+            RenderError, CheckpointError, ExportError)
 
 
 def _fail(err, code: int = EXIT_USAGE) -> int:
@@ -302,8 +320,8 @@ def _fail(err, code: int = EXIT_USAGE) -> int:
     return code
 
 
-COMMANDS = {"run": cmd_run, "check": cmd_check, "render": cmd_render, "view": cmd_view,
-            "plot": cmd_plot, "bench": cmd_bench}
+COMMANDS = {"run": cmd_run, "check": cmd_check, "render": cmd_render, "export": cmd_export,
+            "view": cmd_view, "plot": cmd_plot, "bench": cmd_bench}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

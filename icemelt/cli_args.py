@@ -8,9 +8,11 @@ from pathlib import Path
 from typing import List
 
 from icemelt import __version__, runtime
-from icemelt.run import MESH_EXPORTS, PARTICLE_FORMATS
+from icemelt.run import INTEROP_EXPORTS, MESH_EXPORTS, PARTICLE_FORMATS
 
-EXPORT_FORMATS = PARTICLE_FORMATS + MESH_EXPORTS
+#: --export names: particle files (npz, ply = particle PLY point cloud), surface
+#: meshes per kind (mesh-ply, obj) and files for other tools (usd, vtk); see docs/cli.md.
+EXPORT_FORMATS = PARTICLE_FORMATS + MESH_EXPORTS + INTEROP_EXPORTS
 RENDER_CHOICES = ("path", "raster", "none")
 MAX_FRAMES = 1_000_000  # as scene.time.frames allows
 
@@ -51,6 +53,15 @@ def _export(text: str) -> List[str]:
     return list(dict.fromkeys(names))
 
 
+def _interop(text: str) -> List[str]:
+    names = [w.strip().lower() for w in text.split(",") if w.strip()]
+    bad = [w for w in names if w not in INTEROP_EXPORTS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown format {(bad or [text])[0]!r} (choose from {', '.join(INTEROP_EXPORTS)})")
+    return list(dict.fromkeys(names))
+
+
 def build_parser() -> argparse.ArgumentParser:
     common = _Parser(add_help=False)
     common.add_argument("--arch", choices=(runtime.AUTO,) + runtime.ARCHES, default=runtime.AUTO,
@@ -72,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "(default: the scene's output.dir)")
     run.add_argument("--export", type=_export, metavar="FMT[,FMT]",
                      help="files per frame: npz, ply (particles), mesh-ply, obj (surface "
-                          "meshes per kind), comma-separated (default: the scene's output.export)")
+                          "meshes per kind), usd (run.usdc stage), vtk (ParaView series), "
+                          "comma-separated (default: the scene's output.export)")
     run.add_argument("--render", choices=RENDER_CHOICES, default=None,
                      help="pictures per frame into frames/NNNNN.png and video.mp4: path "
                           "(path tracer), raster (GGUI preview) or none (default: the "
@@ -108,6 +120,15 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--mode", choices=("path", "raster"), default=None,
                         help="path (path tracer) or raster (GGUI preview) (default: the "
                              "run's render.mode, path when that is none)")
+
+    export = sub.add_parser("export", parents=[common],
+                            help="write USD or VTK files of a finished run, without simulating",
+                            description="Write RUN_DIR/run.usdc (usd) or RUN_DIR/particles.pvd "
+                            "and vtk/NNNNN.vtp (vtk) from RUN_DIR/particles/NNNNN.npz and "
+                            "RUN_DIR/scene.yaml.")
+    export.add_argument("run_dir", metavar="RUN_DIR", help="run folder written by icemelt run")
+    export.add_argument("--format", type=_interop, required=True, metavar="FMT[,FMT]",
+                        help="usd, vtk or both, comma-separated")
 
     view = sub.add_parser("view", parents=[common], help="watch a scene in an interactive window",
                           description="Simulate SCENE in a Taichi GGUI window: mouse orbits, "

@@ -50,12 +50,12 @@ def voxelize_bytes(scene, meshes, file: str) -> int:
 
 def surface_bytes(scene, file: str) -> int:
     """Host memory of one frame's marching-cubes grid over the whole domain (bytes); 0
-    when the run makes no surfaces (no path tracing, no mesh export). Raises
+    when the run makes no surfaces (no path tracing, no mesh or USD export). Raises
     SceneError when the grid cannot be made at all (too many nodes)."""
     from icemelt.scene.errors import SceneError
     from icemelt.surface.field import SUPPORT, grid_spacing_for
 
-    if scene.render.mode != "path" and not set(scene.output.export) & {"mesh-ply", "obj"}:
+    if scene.render.mode != "path" and not set(scene.output.export) & {"mesh-ply", "obj", "usd"}:
         return 0
     s = float(scene.spacing)
     cell = grid_spacing_for(s, scene.surface.grid_spacing)
