@@ -225,7 +225,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from icemelt.io.interop import check_formats, export_run
+    from icemelt.export.interop import check_formats, export_run
     from icemelt.render.frames import load_run
 
     check_formats(args.format)
@@ -252,7 +252,7 @@ def cmd_plot(args) -> int:
 
 def cmd_view(args) -> int:
     from icemelt.render.raster import vulkan_available
-    from icemelt.render.viewer import Viewer, display_available
+    from icemelt.viewer import Viewer, display_available
     from icemelt.solver import SimulationBlowUp
 
     if not args.offscreen and (args.frames is not None or args.out is not None):
@@ -308,7 +308,7 @@ def _user_errors() -> tuple:
     """Exceptions that mean bad input: one line on stderr, exit 2, no traceback."""
     from icemelt.geometry.meshio import MeshError
     from icemelt.io.checkpoint import CheckpointError
-    from icemelt.io.interop import ExportError
+    from icemelt.export.interop import ExportError
     from icemelt.render import RenderError
 
     return (UsageError, SceneError, MeshError, runtime.BackendUnavailable, RunDirError,

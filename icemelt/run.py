@@ -142,17 +142,22 @@ class Run:
         if run_dir is not None:
             from icemelt.render import FrameOutputs
 
+            from icemelt.export.interop import InteropExports
+
+            interop = InteropExports(loaded, run_dir.root,
+                                     [f for f in scene.output.export if f in INTEROP_EXPORTS],
+                                     resume_frame=self.sim.frame if self.resumed else None)
             self.outputs = FrameOutputs(
                 loaded, run_dir.root, render=scene.render.mode, model=self.sim.model,
                 mesh_formats=[f for f in scene.output.export if f in MESH_EXPORTS],
-                exports=[f for f in scene.output.export if f in INTEROP_EXPORTS],
-                resume_frame=self.sim.frame if self.resumed else None)
+                interop=interop)
 
     # -- set-up of the run folder -------------------------------------------------------
     def open(self) -> None:
         """Prepare the run folder: a new run writes scene.yaml, frame 0 and a first
         checkpoint; a resumed one drops what lies after its checkpoint's frame."""
         from icemelt.io.checkpoint import write_checkpoint
+        from icemelt.export.interop import remove_stale as remove_stale_exports
         from icemelt.render import remove_stale_outputs
         from icemelt.render.frames import FRAMES_DIR
         from icemelt.scene import resolved_yaml
@@ -171,6 +176,7 @@ class Run:
         else:
             rd.create()
             remove_stale_outputs(rd.root)
+            remove_stale_exports(rd.root)
             rd.write_scene(resolved_yaml(self.loaded))
             arrays = sim.particles.to_numpy()
             w.last_particles = 0 if rd.write_particles(0, arrays, sim.time, self.formats) else None

@@ -95,9 +95,9 @@ def write_video(pngs: Sequence[Path], path, fps: float) -> Path:
 
 
 def remove_stale_outputs(run_root) -> int:
-    """Delete frames/NNNNN.png, video.mp4, meshes/<kind>_NNNNN.* and the USD / VTK
-    files (:func:`icemelt.io.interop.remove_stale`) of an earlier run; returns how many
-    files went. Other files are left alone."""
+    """Delete frames/NNNNN.png, video.mp4 and meshes/<kind>_NNNNN.* of an earlier run;
+    returns how many files went. Other files are left alone (the run loop removes the
+    USD / VTK files, :func:`icemelt.export.interop.remove_stale`)."""
     root = Path(run_root)
     gone = 0
     for folder, pattern in ((root / FRAMES_DIR, _FRAME_PNG), (root / MESHES_DIR, _MESH_FILE)):
@@ -110,9 +110,6 @@ def remove_stale_outputs(run_root) -> int:
     if video.is_file():
         video.unlink()
         gone += 1
-    from icemelt.io.interop import remove_stale
-
-    gone += remove_stale(root)
     if gone:
         log.info("removed %d picture/mesh files of an earlier run in %s", gone, root)
     return gone
@@ -235,20 +232,27 @@ class FrameRenderer:
         return self.tracer.to_srgb8(hdr)
 
 
+class _NoInterop:
+    """No files for other tools."""
+
+    needs_surfaces = False
+    active = False
+
+    def write(self, frame, arrays, surfaces) -> List[Path]:
+        return []
+
+
 class FrameOutputs:
     """The per-frame hook of ``icemelt run``: a picture per frame (``render`` path or
     raster; none for no pictures), surface meshes per kind in ``mesh_formats``
-    (``mesh-ply``, ``obj``) and the files for other tools in ``exports`` (``usd``,
-    ``vtk``, :class:`icemelt.io.interop.InteropExports`; ``resume_frame`` continues
-    them after that frame). Checks up front that what is asked can be made, so a run
+    (``mesh-ply``, ``obj``) and the files for other tools through ``interop`` (an
+    :class:`icemelt.export.interop.InteropExports` the run loop makes, or None: it is
+    handed the frame's particles and surfaces). Checks up front that what is asked can be made, so a run
     fails before simulating, not at its first frame."""
 
     def __init__(self, loaded, run_root, *, render: str = "none",
                  mesh_formats: Iterable[str] = (), spp: Optional[int] = None,
-                 resolution: Optional[Sequence[int]] = None, model=None,
-                 exports: Iterable[str] = (), resume_frame: Optional[int] = None):
-        from icemelt.io.interop import InteropExports
-
+                 resolution: Optional[Sequence[int]] = None, model=None, interop=None):
         if render not in RENDER_MODES:
             raise RenderError(f"unknown render mode {render!r}; choose {', '.join(RENDER_MODES)}")
         self.root = Path(run_root)
@@ -260,7 +264,7 @@ class FrameOutputs:
         self.renderer = None if render == "none" else FrameRenderer(
             loaded, render, spp=spp, resolution=resolution,
             meshes=model.object_meshes if model is not None else None)
-        self.interop = InteropExports(loaded, self.root, exports, resume_frame=resume_frame)
+        self.interop = interop if interop is not None else _NoInterop()
         if self.mesh_formats:
             self._mesh_path, self._write_mesh = _mesh_io()
         if self.mesh_formats or self.interop.needs_surfaces:

@@ -186,7 +186,7 @@ def _loaded(tmp_path):
 
 
 def test_writer_reopened_drops_later_samples_and_appends(tmp_path):
-    from icemelt.io.usd import UsdStageWriter
+    from icemelt.export.usd import UsdStageWriter
 
     loaded = _loaded(tmp_path)
     w = UsdStageWriter(tmp_path / "run", loaded)
@@ -216,7 +216,7 @@ def test_killed_writer_leaves_a_stage_with_every_saved_frame(tmp_path):
         import os, signal, sys
         import numpy as np, trimesh
         sys.path.insert(0, {str(ROOT)!r})
-        from icemelt.io.usd import UsdStageWriter
+        from icemelt.export.usd import UsdStageWriter
         from icemelt.scene import load_scene
         w = UsdStageWriter({str(tmp_path / 'run')!r}, load_scene({str(scene)!r}))
         for f in range(3):
@@ -285,7 +285,7 @@ def test_export_command_errors(tmp_path, capsys):
 def test_sky_texture_reads_back_as_the_procedural_sky(tmp_path):
     """sky.hdr holds the path tracer's procedural sky to RGBE precision: one shared
     exponent per pixel, 8-bit mantissas truncated, so errors up to peak / 128."""
-    from icemelt.io.usd import write_hdr
+    from icemelt.export.usd import write_hdr
     from icemelt.render.pathtracer.sky import procedural_sky, read_radiance_hdr
     from icemelt.scene.render_schema import Sky
 

@@ -96,7 +96,7 @@ def test_resume_and_export_command(tmp_path, capsys):
 
 
 def test_writer_resume_keeps_earlier_files_only(tmp_path):
-    from icemelt.io.vtk_series import VtkSeriesWriter
+    from icemelt.export.vtk_series import VtkSeriesWriter
 
     a = {"x": np.zeros((2, 3), np.float32), "v": np.zeros((2, 3), np.float32),
          "T": np.zeros(2, np.float32), "kind": np.zeros(2, np.int32), "obj": np.zeros(2, np.int32),

@@ -35,7 +35,7 @@ from typing import Dict, Iterable, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-from icemelt.io.interop import ExportError
+from icemelt.export.interop import ExportError
 
 log = logging.getLogger(__name__)
 

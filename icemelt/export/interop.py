@@ -1,7 +1,7 @@
 """Files for other tools: a USD stage (Blender, Houdini) and a ParaView series.
 
-``--export usd`` writes ``run.usdc`` (:mod:`icemelt.io.usd`), ``--export vtk`` writes
-``vtk/NNNNN.vtp`` and ``particles.pvd`` (:mod:`icemelt.io.vtk_series`), for the same
+``--export usd`` writes ``run.usdc`` (:mod:`icemelt.export.usd`), ``--export vtk`` writes
+``vtk/NNNNN.vtp`` and ``particles.pvd`` (:mod:`icemelt.export.vtk_series`), for the same
 frames as the particle files. :class:`InteropExports` is the per-frame part of
 ``icemelt run`` (called by :class:`icemelt.render.FrameOutputs`); :func:`export_run`
 makes the same files for a finished run from its ``particles/NNNNN.npz``. The USD
@@ -46,11 +46,11 @@ def check_formats(formats: Iterable[str]) -> List[str]:
     if bad:
         raise ExportError(f"unknown export format {bad[0]!r}; choose {', '.join(INTEROP_FORMATS)}")
     if "usd" in formats:
-        from icemelt.io.usd import import_pxr
+        from icemelt.export.usd import import_pxr
 
         import_pxr()
     if "vtk" in formats:
-        from icemelt.io.vtk_series import import_vtk
+        from icemelt.export.vtk_series import import_vtk
 
         import_vtk()
     return formats
@@ -80,12 +80,12 @@ class InteropExports:
 
     def _open(self) -> None:
         if "usd" in self.formats and self.usd is None:
-            from icemelt.io.usd import UsdStageWriter
+            from icemelt.export.usd import UsdStageWriter
 
             self.usd = UsdStageWriter(self.root, self.loaded, solid_meshes(self.loaded),
                                       resume_frame=self.resume_frame)
         if "vtk" in self.formats and self.vtk is None:
-            from icemelt.io.vtk_series import VtkSeriesWriter
+            from icemelt.export.vtk_series import VtkSeriesWriter
 
             self.vtk = VtkSeriesWriter(self.root, self.loaded.scene.time.fps,
                                        resume_frame=self.resume_frame)
@@ -108,8 +108,8 @@ class InteropExports:
 def remove_stale(run_root) -> int:
     """Delete the USD stage, sky texture, .pvd and vtk/NNNNN.vtp of an earlier run;
     returns how many files went."""
-    from icemelt.io.usd import SKY_FILE, USD_FILE
-    from icemelt.io.vtk_series import PVD_FILE, series_files
+    from icemelt.export.usd import SKY_FILE, USD_FILE
+    from icemelt.export.vtk_series import PVD_FILE, series_files
 
     root = Path(run_root)
     files = [root / USD_FILE, root / SKY_FILE, root / PVD_FILE] + [p for _, p in series_files(root)]

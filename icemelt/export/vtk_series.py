@@ -23,7 +23,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from icemelt.io.interop import ExportError
+from icemelt.export.interop import ExportError
 
 log = logging.getLogger(__name__)
 
