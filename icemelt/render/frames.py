@@ -227,12 +227,26 @@ class FrameRenderer:
         ``Particles.to_numpy()`` or a particles/NNNNN.npz file."""
         if self.mode == "raster":
             return self.raster.render(arrays["x"], arrays["kind"], arrays.get("obj"))
+        return self.tracer.to_srgb8(self.radiance(arrays, surfaces))
+
+    def radiance(self, arrays, surfaces: Optional[Dict[str, object]] = None) -> np.ndarray:
+        """(h, w, 3) float32 linear radiance of one path-traced frame, denoised when
+        ``render.denoise`` is on (:mod:`icemelt.render.denoise`)."""
         if surfaces is None:
             surfaces = self.surfaces(arrays)
         meshes = [(m, k) for k, m in surfaces.items()] + self._static
         self.last_build = self.tracer.set_meshes(meshes)
         hdr = self.tracer.render()
-        return self.tracer.to_srgb8(hdr)
+        if self.settings.denoise:
+            from icemelt import runtime
+            from icemelt.render.denoise import DenoiseUnavailable, denoise
+
+            info = runtime.current()
+            try:
+                hdr = denoise(hdr, *self.tracer.features(), arch=info.arch if info else None)
+            except DenoiseUnavailable as err:
+                raise RenderError(str(err)) from None
+        return hdr
 
 
 class FrameOutputs:

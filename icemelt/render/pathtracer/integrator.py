@@ -85,6 +85,9 @@ def _exp_vec(v):
 
 @ti.kernel
 def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
+           albedo_acc: ti.types.ndarray(dtype=vec3, ndim=2),
+           normal_acc: ti.types.ndarray(dtype=vec3, ndim=2),
+           clamped: ti.types.ndarray(dtype=ti.f32, ndim=1),
            tri: ti.types.ndarray(dtype=vec3, ndim=2),
            tri_mat: ti.types.ndarray(dtype=ti.i32, ndim=1),
            child: ti.types.ndarray(dtype=ivec2, ndim=1),
@@ -95,7 +98,7 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
            eye: vec3, basis: ti.math.mat3, film: ti.math.vec4,
            sun: ti.math.vec4, sun_radiance: vec3, ground: ti.math.vec2,
            max_depth: ti.i32, first_sample: ti.i32, n_samples: ti.i32, seed: ti.i32,
-           eps: ti.f32, transparent_shadows: ti.i32):
+           eps: ti.f32, transparent_shadows: ti.i32, clamp: ti.f32):
     height = accum.shape[0]
     width = accum.shape[1]
     sun_dir = ti.Vector([sun.x, sun.y, sun.z])
@@ -107,6 +110,8 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
     ground_z = ground.y
     for y, x in ti.ndrange(height, width):
         total = ti.Vector([0.0, 0.0, 0.0])
+        total_albedo = ti.Vector([0.0, 0.0, 0.0])
+        total_normal = ti.Vector([0.0, 0.0, 0.0])
         for s in range(n_samples):
             state = seed_state(y * width + x, first_sample + s, seed)
             state, jx = rand(state)
@@ -121,12 +126,17 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
             m_top = MAT_AIR  # media stack, top = the medium the ray travels in
             m_mid = MAT_AIR
             m_low = MAT_AIR
+            aov_open = 1  # first-hit albedo and normal not written yet
             depth = 0
             while depth < max_depth:
                 mat, t, ng, ns = _hit_scene(tri, tri_mat, child, box_lo, box_hi, n_tri,
                                             ground_on, ground_z, o, d, INF)
                 if mat < 0:
-                    radiance += beta * sky_radiance(sky, d, sky_rot)
+                    sky_l = sky_radiance(sky, d, sky_rot)
+                    radiance += beta * sky_l
+                    if aov_open != 0:  # the background is its own albedo, no normal
+                        total_albedo += ti.min(beta * sky_l, 1.0)
+                        aov_open = 0
                     if sun_on and d.dot(sun_dir) >= sun_cos:
                         w = 1.0
                         if sun_state == 1:
@@ -177,6 +187,12 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
                     rough = props.y
                     wo = -d
                     o = p + ngf * eps
+                    if aov_open != 0:
+                        # First non-specular vertex: the denoiser's albedo and normal are
+                        # taken here, seen through any dielectric chain before it.
+                        total_albedo += ti.min(beta * (kd + ks), 1.0)
+                        total_normal += nsf
+                        aov_open = 0
                     if sun_on:
                         state, a = rand(state)
                         state, b = rand(state)
@@ -210,8 +226,15 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
                     if u >= q:
                         break
                     beta /= q
+            peak = radiance.max()
+            if clamp > 0.0 and peak > clamp:
+                ti.atomic_add(clamped[0], 1.0)
+                ti.atomic_add(clamped[1], (radiance * (1.0 - clamp / peak)).sum())
+                radiance *= clamp / peak
             total += radiance
         accum[y, x] += total
+        albedo_acc[y, x] += total_albedo
+        normal_acc[y, x] += total_normal
 
 
 @ti.func
@@ -277,6 +300,9 @@ class PathTracer:
         self._sky = ti.ndarray(vec3, img.shape[:2])
         self._sky.from_numpy(np.ascontiguousarray(img, np.float32))
         self._accum = ti.ndarray(vec3, (h, w))
+        self._albedo = ti.ndarray(vec3, (h, w))
+        self._normal = ti.ndarray(vec3, (h, w))
+        self._clamped = ti.ndarray(ti.f32, (2,))
         self.samples = 0
         extent = float(np.max(self.hi - self.lo))
         self.eps = 2e-5 * max(extent, 1e-3)
@@ -323,6 +349,9 @@ class PathTracer:
     # -- sampling ------------------------------------------------------------------
     def reset(self) -> None:
         self._accum.fill(0.0)
+        self._albedo.fill(0.0)
+        self._normal.fill(0.0)
+        self._clamped.fill(0.0)
         self.samples = 0
 
     def add_samples(self, spp: int) -> None:
@@ -335,11 +364,12 @@ class PathTracer:
         left = int(spp)
         while left > 0:
             n = min(per_launch, left)
-            _trace(self._accum, b.tri, b.tri_mat, b.child, b.box_lo, b.box_hi, b.n,
+            _trace(self._accum, self._albedo, self._normal, self._clamped, b.tri, b.tri_mat, b.child, b.box_lo, b.box_hi, b.n,
                    self._mats, self._sky, math.radians(s.sky.rotation), eye, basis, film,
                    self._sun, self._sun_radiance, self._ground, int(s.max_depth),
                    self.samples, n, int(s.seed), float(self.eps),
-                   1 if s.transparent_shadows else 0)
+                   1 if s.transparent_shadows else 0,
+                   0.0 if s.clamp is None else float(s.clamp))
             self.samples += n
             left -= n
 
@@ -349,11 +379,42 @@ class PathTracer:
             raise RuntimeError("no samples yet: call add_samples first")
         return self._accum.to_numpy() / np.float32(self.samples)
 
+    def features(self) -> Tuple[np.ndarray, np.ndarray]:
+        """Mean first-hit albedo and normal so far, each (height, width, 3) float32.
+
+        Both are taken at the first diffuse/glossy vertex of each path, through the
+        dielectric reflections and refractions before it (weighted by the path
+        throughput up to there), as denoisers expect for specular surfaces; a path
+        that leaves the scene gives the sky radiance (clipped to 1) as albedo and a
+        zero normal. The normal is world space and faces the incoming ray.
+        """
+        if self.samples == 0:
+            raise RuntimeError("no samples yet: call add_samples first")
+        inv = np.float32(1.0 / self.samples)
+        return self._albedo.to_numpy() * inv, self._normal.to_numpy() * inv
+
+    def clamp_stats(self) -> Tuple[int, float]:
+        """(samples clamped by ``render.clamp``, radiance they lost summed over pixels
+        and channels in ru per sample) since the last :meth:`reset`."""
+        n, lost = self._clamped.to_numpy()
+        return int(n), float(lost)
+
     def render(self, spp: Optional[int] = None) -> np.ndarray:
-        """Clear, trace ``spp`` (default ``settings.spp``) samples, return :meth:`radiance`."""
+        """Clear, trace ``spp`` (default ``settings.spp``) samples, return :meth:`radiance`.
+
+        With ``render.clamp`` set, logs how many samples were clamped and the share
+        of the picture's energy they lost."""
         self.reset()
         self.add_samples(self.settings.spp if spp is None else spp)
-        return self.radiance()
+        hdr = self.radiance()
+        if self.settings.clamp is not None:
+            n, lost = self.clamp_stats()
+            if n:
+                kept = float(hdr.sum(dtype=np.float64)) * self.samples
+                log.info("render.clamp %g: %d of %d samples clamped, %.3g %% of the energy "
+                         "removed", self.settings.clamp, n, hdr.shape[0] * hdr.shape[1]
+                         * self.samples, 100.0 * lost / max(kept + lost, 1e-30))
+        return hdr
 
     def to_srgb8(self, hdr: np.ndarray) -> np.ndarray:
         """(h, w, 3) uint8 display pixels with the scene's tone curve and exposure."""
