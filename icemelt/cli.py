@@ -137,6 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--mode", choices=("path", "raster"), default=None,
                         help="path (path tracer) or raster (GGUI preview) (default: the "
                              "run's render.mode, path when that is none)")
+    render.add_argument("--cluster", metavar="RAY", default=None,
+                        help="render the frames as Ray tasks: ray (a local cluster, or the "
+                             "one RAY_ADDRESS names) or ray://HOST:PORT (needs icemelt[cluster])")
     render.set_defaults(func=cmd_render)
 
     export = sub.add_parser("export", parents=[common],
@@ -316,8 +319,11 @@ def cmd_run(args) -> int:
                file=sys.stderr, disable=True if args.quiet else None, dynamic_ncols=True)
 
     def progress(p):
+        # One bar for simulating and rendering: a frame's time includes its picture,
+        # so tqdm's rate and ETA count both.
+        shown = f", pictures {p.output_wall:.0f} s" if p.output_wall >= 0.5 else ""
         bar.set_postfix_str(f"t={p.time:.3f} s, {p.n_particles} particles, "
-                            f"{p.steps_per_s:.0f} steps/s", refresh=False)
+                            f"{p.steps_per_s:.0f} steps/s{shown}", refresh=False)
         bar.update(1)
 
     try:
@@ -343,9 +349,26 @@ def cmd_run(args) -> int:
     print(f"icemelt: {res.frames} frame{'s' if res.frames != 1 else ''} ({sim.time:.4g} s "
           f"simulated), {res.steps} steps, {res.wall:.2f} s wall, "
           f"{n_moving * res.steps / max(res.wall, 1e-9):.3g} particle-steps/s "
-          f"({n_moving} moving particles)")
+          f"({n_moving} moving particles); simulate {res.wall - res.output_wall:.1f} s, "
+          f"pictures and files {res.output_wall:.1f} s")
     print(f"output: {run_dir.root}")
+    print(_pictures_line(run, res))
     return EXIT_OK
+
+
+def _pictures_line(run, res) -> str:
+    """The last line of a finished run: the video and how to render it again."""
+    from icemelt.render.frames import full_quality_args
+
+    root = run.run_dir.root
+    again = f"icemelt render {root} {full_quality_args()}"
+    if res.video is not None:
+        return f"video: {res.video}; full quality: {again}"
+    if run.outputs is not None and run.outputs.renderer is not None:
+        return f"pictures: {root / 'frames'}; full quality: {again}"
+    if "npz" not in run.formats:
+        return "no pictures (--render none) and no particle files to make them from (--export npz)"
+    return f"no pictures (--render none); make them with: {again}"
 
 
 def cmd_render(args) -> int:
@@ -353,9 +376,15 @@ def cmd_render(args) -> int:
     from icemelt.render.frames import load_run
 
     load_run(args.run_dir)  # a bad RUN_DIR fails before Taichi starts
-    _start_taichi(args.arch)
     t0 = time.perf_counter()
-    res = rerender_run(args.run_dir, mode=args.mode, spp=args.spp, resolution=args.resolution)
+    if args.cluster is not None:
+        from icemelt.render.cluster import parse_cluster, render_on_cluster
+
+        res = render_on_cluster(args.run_dir, parse_cluster(args.cluster), mode=args.mode,
+                                spp=args.spp, resolution=args.resolution, arch=args.arch)
+    else:
+        _start_taichi(args.arch)
+        res = rerender_run(args.run_dir, mode=args.mode, spp=args.spp, resolution=args.resolution)
     n = len(res.frames)
     print(f"icemelt: rendered {n} frame{'s' if n != 1 else ''} ({res.mode}) in "
           f"{time.perf_counter() - t0:.2f} s")

@@ -89,6 +89,7 @@ class RunResult:
     signum: Optional[int] = None
     error: Optional[BaseException] = None
     video: Optional[Path] = None
+    output_wall: float = 0.0  # s of wall spent writing pictures, meshes and files
 
 
 @dataclass
@@ -100,6 +101,7 @@ class Progress:
     time: float
     steps_per_s: float
     n_particles: int
+    output_wall: float = 0.0  # s spent on pictures and files so far in this run
 
 
 @dataclass
@@ -138,6 +140,7 @@ class Run:
         self.formats = [f for f in scene.output.export if f in PARTICLE_FORMATS]
         self.written = _Written(logged=self.sim.frame, checkpoint_frame=self.sim.frame)
         self.outputs = None
+        self.output_wall = 0.0  # s spent in the per-frame outputs (pictures, meshes, files)
         self._log = None
         if run_dir is not None:
             from icemelt.render import FrameOutputs
@@ -175,7 +178,9 @@ class Run:
             arrays = sim.particles.to_numpy()
             w.last_particles = 0 if rd.write_particles(0, arrays, sim.time, self.formats) else None
             if self.outputs.active:
+                t_out = time.perf_counter()
                 self.outputs.write(0, arrays)
+                self.output_wall += time.perf_counter() - t_out
             write_checkpoint(rd.checkpoint, sim.state_dict())
         w.checkpoint_frame = w.logged = sim.frame
         self._log = rd.open_log(append=self.resumed)
@@ -214,6 +219,7 @@ class Run:
             self.written.checkpoint_frame = sim.frame
         now = time.perf_counter()
         stages["output"] = now - t_out
+        self.output_wall += now - t_out
         self._log.write(frame_record(
             frame=sim.frame, time=sim.time, dt=sim.dt, steps=steps, total_steps=sim.steps,
             diagnostics=diag, stages=stages, wall_time=now - t0))
@@ -231,25 +237,28 @@ class Run:
         sim = self.sim
         stop = stop if stop is not None else StopSignals()
         t_start = time.perf_counter()
-        steps0, frames0 = sim.steps, sim.frame
+        steps0, frames0, out0 = sim.steps, sim.frame, self.output_wall
         sim.timers.reset()
         result = lambda status, **kw: RunResult(  # noqa: E731
             status=status, frames=sim.frame - frames0, steps=sim.steps - steps0,
-            wall=time.perf_counter() - t_start, **kw)
+            wall=time.perf_counter() - t_start, output_wall=self.output_wall - out0, **kw)
         try:
             while sim.frame < self.n_frames and not stop.requested:
                 self.advance(stop)
                 if progress is not None:
                     rate = (sim.steps - steps0) / max(time.perf_counter() - t_start, 1e-9)
                     progress(Progress(frame=sim.frame, n_frames=self.n_frames, time=sim.time,
-                                      steps_per_s=rate, n_particles=sim.n))
+                                      steps_per_s=rate, n_particles=sim.n,
+                                      output_wall=self.output_wall - out0))
         except SimulationBlowUp as e:
             return result("blowup", error=e)
         finally:
             self.close()
         if stop.requested:
             return result("interrupted", signum=stop.signum)
+        t_video = time.perf_counter()
         video = self.outputs.finish(self.scene.time.fps / self.every)
+        self.output_wall += time.perf_counter() - t_video
         return result("done", video=video)
 
     def written_summary(self) -> str:

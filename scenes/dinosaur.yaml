@@ -59,9 +59,17 @@ emitters:
 rigid:
   enabled: true
 render:
+  # A preview video that costs a fraction of the simulation on a CPU (docs/performance.md):
+  # 480 x 270 at 4 samples per pixel, denoised, every second frame (output.every).
+  # Final pictures: the command the run prints last (icemelt render RUN_DIR ...).
+  mode: path
+  resolution: [480, 270]
+  spp: 4
+  denoise_quality: balanced
   camera:
     position: [0.25, -1.25, 0.5]
     look_at: [0.0, 0.0, 0.25]
     fov: 36.0
 output:
+  every: 2
   export: [npz]

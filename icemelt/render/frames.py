@@ -15,6 +15,7 @@ its ``scene.yaml``. Both need a running Taichi (:mod:`icemelt.runtime`).
 import logging
 import os
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
@@ -118,6 +119,16 @@ def remove_stale_outputs(run_root) -> int:
     return gone
 
 
+def full_quality_args() -> str:
+    """``icemelt render`` flags for final pictures: the render section's default
+    resolution and samples (a scene's own values are often preview settings)."""
+    from icemelt.scene.render_schema import Render
+
+    fields = Render.model_fields
+    w, h = fields["resolution"].default
+    return f"--resolution {w} {h} --spp {fields['spp'].default}"
+
+
 # ---------------------------------------------------------------- scene helpers
 
 
@@ -192,6 +203,8 @@ class FrameRenderer:
         self.settings = with_overrides(self.scene.render, spp, resolution)
         bounds = domain_bounds(self.scene)
         self._surfaces_by_kind = None
+        self._oidn = None
+        self.last_times: Dict[str, float] = {}
         if mode == "path":
             from icemelt.render.pathtracer.integrator import PathTracer
             from icemelt.render.pathtracer.sky import SkyError
@@ -232,21 +245,36 @@ class FrameRenderer:
     def radiance(self, arrays, surfaces: Optional[Dict[str, object]] = None) -> np.ndarray:
         """(h, w, 3) float32 linear radiance of one path-traced frame, denoised when
         ``render.denoise`` is on (:mod:`icemelt.render.denoise`)."""
+        t0 = time.perf_counter()
         if surfaces is None:
             surfaces = self.surfaces(arrays)
+        t1 = time.perf_counter()
         meshes = [(m, k) for k, m in surfaces.items()] + self._static
         self.last_build = self.tracer.set_meshes(meshes)
+        t2 = time.perf_counter()
         hdr = self.tracer.render()
+        t3 = time.perf_counter()
         if self.settings.denoise:
-            from icemelt import runtime
-            from icemelt.render.denoise import DenoiseUnavailable, denoise
+            from icemelt.render.denoise import DenoiseUnavailable
 
-            info = runtime.current()
             try:
-                hdr = denoise(hdr, *self.tracer.features(), arch=info.arch if info else None)
+                hdr = self._denoiser()(hdr, *self.tracer.features())
             except DenoiseUnavailable as err:
                 raise RenderError(str(err)) from None
+        t4 = time.perf_counter()
+        self.last_times = {"surfaces": t1 - t0, "bvh": t2 - t1, "trace": t3 - t2,
+                           "denoise": t4 - t3}
         return hdr
+
+    def _denoiser(self):
+        if self._oidn is None:
+            from icemelt import runtime
+            from icemelt.render.denoise import Denoiser
+
+            info = runtime.current()
+            self._oidn = Denoiser(info.arch if info is not None else None,
+                                  quality=self.settings.denoise_quality)
+        return self._oidn
 
 
 class FrameOutputs:
@@ -384,7 +412,8 @@ def rerender_run(run_root, *, mode: Optional[str] = None, spp: Optional[int] = N
     pngs = []
     for frame, npz in frames:
         pngs.append(write_png(frame_png(root, frame), renderer.picture(_read_npz(npz))))
-        log.info("rendered frame %d (%s) -> %s", frame, mode, pngs[-1])
+        log.info("rendered frame %d (%s) -> %s%s", frame, mode, pngs[-1], "".join(
+            f", {k} {v:.2f} s" for k, v in renderer.last_times.items()))
     video = None
     if len(pngs) > 1:
         video = write_video(pngs, root / VIDEO_FILE, scene.time.fps / scene.output.every)

@@ -182,6 +182,7 @@ class Render(Strict):
     tone_mapping: Literal["aces", "filmic"] = Field("aces", description="curve from radiance to display: aces (Narkowicz 2015 fit) or filmic (Hable 2010)")
     exposure: Annotated[StrictFloat, Field(ge=-20, le=20)] = Field(0.0, description="exposure compensation (EV stops): radiance is scaled by 2^exposure before tone mapping")
     denoise: bool = Field(True, description="filter every path-traced frame with Intel Open Image Denoise (pyoidn; CUDA when Taichi runs there, else the CPU), guided by the first-hit albedo and normal the path tracer writes; false keeps the raw mean of the samples")
+    denoise_quality: Literal["high", "balanced", "fast"] = Field("high", description="Open Image Denoise quality: high (best, slowest), balanced (about a third of the time on a CPU, for previews) or fast")
     clamp: Optional[PositiveFloat] = Field(None, description="largest radiance one path sample may add to a pixel (ru); brighter samples are scaled down to it and counted in the log. Default none: unbiased. An opt-in cut of the sun glints seen through ice (docs/rendering.md); it removes energy")
     transparent_shadows: bool = Field(True, description="sun shadow rays pass straight through ice and water, dimmed by Fresnel transmission and absorption (no refraction), so pools and ice are lit by the sun; false: they block it (physically exact but dark without caustics)")
     materials: RenderMaterials = Field(default_factory=RenderMaterials, description="surface looks")
