@@ -10,7 +10,9 @@ scene, in one process: a small warm-up render of each (compiles the kernels; for
 Mitsuba the first ``mi.render`` JIT-compiles), then icemelt's render (kernel
 launches plus readback) and Mitsuba's (``mi.render`` plus the readback to numpy),
 one after the other, so machine load affects both alike. Prints seconds, the
-ratio, the mean linear radiance of each and the RMSE of 4 x 4 block averages.
+ratio, the mean linear radiance of each (all pixels, and below the far edge of
+the 200 m ground square, where icemelt's analytic plane and the square agree) and
+the RMSE of 4 x 4 block averages below that edge.
 
 Mitsuba is the ``bench`` extra (``pip install icemelt[bench]``); its LLVM backend
 needs libLLVM >= 16 (Debian: ``apt-get install libllvm19``, then point
@@ -34,13 +36,13 @@ MITSUBA_VARIANT = "llvm_ad_rgb"
 # --------------------------------------------------------------------- icemelt
 
 
-def icemelt_tracer(name, resolution, spp):
+def icemelt_tracer(name, resolution, spp, plane=True):
     from icemelt.render.pathtracer import PathTracer
     from icemelt.scene.render_schema import Render
 
-    pt = PathTracer(Render.model_validate(ref.render_settings(name, resolution, spp)),
+    pt = PathTracer(Render.model_validate(ref.render_settings(name, resolution, spp, plane)),
                     bounds=ref.bounds(name))
-    pt.set_meshes(ref.meshes(name))
+    pt.set_meshes(ref.meshes(name, plane))
     return pt
 
 
@@ -120,6 +122,9 @@ def main(argv=None) -> int:
                     metavar=("W", "H"))
     ap.add_argument("--spp", type=int, default=64)
     ap.add_argument("--arch", default="cpu")
+    ap.add_argument("--quad", action="store_true",
+                    help="icemelt renders the 200 m ground square too (default: its analytic "
+                         "plane, which differs from the square only above its far edge)")
     ap.add_argument("--out", default=None, help="folder for the linear pictures (.npy)")
     args = ap.parse_args(argv)
     info = runtime.init(args.arch)
@@ -128,15 +133,16 @@ def main(argv=None) -> int:
     print(f"icemelt on {info.arch} ({info.threads or 'n/a'} CPU threads); Mitsuba "
           f"{getattr(mi, '__version__', 'absent')} {MITSUBA_VARIANT if mi else ''}; "
           f"{res[0]}x{res[1]}, {args.spp} spp")
+    print(f"ground in icemelt: {'200 m square' if args.quad else 'analytic plane'}; means over "
+          f"all pixels, and (below) under the square's far edge, rows {ref.far_edge_row(res)}+")
     print(f"{'scene':<13}{'icemelt s':>10}{'mitsuba s':>10}{'ratio':>7}"
-          f"{'mean icemelt':>14}{'mean mitsuba':>14}{'diff %':>8}{'block rmse':>11}")
+          f"{'mean icemelt':>14}{'mean mitsuba':>14}{'diff %':>8}{'below %':>9}{'block rmse':>11}")
     if args.out:
         os.makedirs(args.out, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenes:
-            pt = icemelt_tracer(name, res, args.spp)
-            icemelt_tracer_warm = icemelt_tracer(name, (32, 18), 1)
-            icemelt_render(icemelt_tracer_warm, 1)  # compiles the kernels (cached after)
+            pt = icemelt_tracer(name, res, args.spp, not args.quad)
+            icemelt_render(icemelt_tracer(name, (32, 18), 1), 1)  # compiles the kernels
             img_i, t_i = icemelt_render(pt, args.spp)
             st_i = ref.image_stats(img_i)
             line = f"{name:<13}{t_i:>10.2f}"
@@ -146,9 +152,11 @@ def main(argv=None) -> int:
                 img_m, t_m = mitsuba_render(mi, sc, args.spp)
                 st_m = ref.image_stats(img_m)
                 diff = 100.0 * (st_i["mean"] / st_m["mean"] - 1.0)
-                rmse = float(np.sqrt(np.mean((st_i["blocks"] - st_m["blocks"]) ** 2)))
+                below = 100.0 * (st_i["mean_below"] / st_m["mean_below"] - 1.0)
+                r0 = st_i["block_row"]
+                rmse = float(np.sqrt(np.mean((st_i["blocks"][r0:] - st_m["blocks"][r0:]) ** 2)))
                 line += (f"{t_m:>10.2f}{t_i / t_m:>7.1f}{st_i['mean']:>14.4f}{st_m['mean']:>14.4f}"
-                         f"{diff:>8.2f}{rmse:>11.4f}")
+                         f"{diff:>8.2f}{below:>9.2f}{rmse:>11.4f}")
                 if args.out:
                     np.save(Path(args.out) / f"{name}_mitsuba.npy", img_m)
             else:

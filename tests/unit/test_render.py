@@ -390,3 +390,29 @@ def test_cli_render_bad_run_dir_exits_2(tmp_path, capsys):
                                   "render: {sky: {type: image, path: nope.hdr}}"))
     assert cli.main(["run", str(scene), "--render", "path", "--out", str(tmp_path / "o"), "-q"]) == 2
     assert "nope.hdr" in _one_error_line(capsys) and not (tmp_path / "o").exists()
+
+
+def test_cli_run_ends_with_the_video_and_how_to_render_again(tmp_path, capsys):
+    scene = tmp_path / "tiny.yaml"
+    scene.write_text(TINY.replace("render: {resolution: [64, 48], spp: 4}",
+                                  "render: {mode: path, resolution: [32, 24], spp: 2}"))
+    out = tmp_path / "out"
+    assert cli.main(["run", str(scene), "--frames", "2", "--out", str(out), "-q"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    run = out / "tiny"
+    assert "simulate" in lines[0] and "pictures and files" in lines[0]
+    assert lines[-1] == (f"video: {run / 'video.mp4'}; full quality: icemelt render {run} "
+                         "--resolution 960 540 --spp 64")
+    assert (run / "video.mp4").stat().st_size > 0
+    assert cli.main(["run", str(scene), "--frames", "1", "--out", str(out), "-q",
+                     "--render", "none"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1].startswith(
+        f"no pictures (--render none); make them with: icemelt render {run} ")
+
+
+def test_default_scene_renders_a_denoised_preview():
+    from icemelt.scene import load_scene
+
+    r = load_scene(cli.default_scene()).scene.render
+    assert r.mode == "path" and r.denoise and r.spp <= 8
+    assert r.resolution[0] * r.resolution[1] <= 640 * 360

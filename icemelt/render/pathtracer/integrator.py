@@ -14,7 +14,7 @@ the mean keeps converging). Per path vertex:
   gives the IORs on both sides and the absorption between hits;
 * **opaque** (ground, solids): sample the sun cone (next-event estimation with a
   shadow ray), then sample the BRDF for the next direction;
-* **Russian roulette** from the third bounce on, after diffuse/glossy bounces:
+* **Russian roulette** from the fifth bounce on, after diffuse/glossy bounces:
   survive with probability q = min(max(throughput), 0.95) and divide by q
   (unbiased); ``max_depth`` caps every path.
 
@@ -35,10 +35,13 @@ from typing import Iterable, Optional, Sequence, Tuple
 import numpy as np
 import taichi as ti
 
-from icemelt.render.pathtracer.bvh import INF, LBVH, BuildStats, closest_hit, smooth_corner_normals
+from icemelt.render.pathtracer.bvh import INF, LBVH, BuildStats, smooth_corner_normals
+from icemelt.render.pathtracer.hits import exp_vec as _exp_vec
+from icemelt.render.pathtracer.hits import hit_scene as _hit_scene
+from icemelt.render.pathtracer.hits import shadow as _shadow
 from icemelt.render.pathtracer.camera import camera_frame, primary_ray
 from icemelt.render.pathtracer.materials import (
-    MAT_AIR, MAT_GROUND, MATERIAL_OF_KIND, TYPE_DIELECTRIC, fresnel_dielectric, material_table,
+    MAT_AIR, MATERIAL_OF_KIND, TYPE_DIELECTRIC, fresnel_dielectric, material_table,
     opaque_eval, opaque_sample, reflect, refract)
 from icemelt.render.pathtracer.sampling import power_heuristic, rand, seed_state, uniform_cone
 from icemelt.render.pathtracer.sky import sky_image, sky_radiance
@@ -48,39 +51,12 @@ log = logging.getLogger(__name__)
 
 vec3 = ti.math.vec3
 ivec2 = ti.math.ivec2
-RR_START = 3
+#: First bounce at which Russian roulette may end a path (as Mitsuba's rr_depth 5):
+#: earlier, a survival of about 0.5 after the ground leaves speckle inside the ice.
+RR_START = 5
 RR_MAX_SURVIVAL = 0.95
-MAX_SHADOW_CROSSINGS = 8
 #: Samples per pixel per launch are chosen so one launch covers about this many paths.
 PATHS_PER_LAUNCH = 1 << 19
-
-
-@ti.func
-def _hit_scene(tri: ti.template(), tri_mat: ti.template(), child: ti.template(),
-               box_lo: ti.template(), box_hi: ti.template(), n_tri: ti.i32,
-               ground_on: ti.i32, ground_z: ti.f32, o, d, t_max: ti.f32):
-    """Closest surface: (material, t, geometric normal, shading normal); material -1 on a miss."""
-    i, t, u, v = closest_hit(tri, child, box_lo, box_hi, n_tri, o, d, t_max)
-    mat = -1
-    ng = ti.Vector([0.0, 0.0, 1.0])
-    ns = ng
-    if i >= 0:
-        mat = tri_mat[i]
-        ng = (tri[i, 1] - tri[i, 0]).cross(tri[i, 2] - tri[i, 0]).normalized()
-        ns = ((1.0 - u - v) * tri[i, 3] + u * tri[i, 4] + v * tri[i, 5]).normalized()
-    if ground_on != 0 and d.z != 0.0:
-        tg = (ground_z - o.z) / d.z
-        if 0.0 < tg < t:
-            t = tg
-            mat = MAT_GROUND
-            ng = ti.Vector([0.0, 0.0, 1.0])
-            ns = ng
-    return mat, t, ng, ns
-
-
-@ti.func
-def _exp_vec(v):
-    return ti.Vector([ti.exp(v.x), ti.exp(v.y), ti.exp(v.z)])
 
 
 @ti.kernel
@@ -235,44 +211,6 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
         accum[y, x] += total
         albedo_acc[y, x] += total_albedo
         normal_acc[y, x] += total_normal
-
-
-@ti.func
-def _shadow(tri: ti.template(), tri_mat: ti.template(), child: ti.template(),
-            box_lo: ti.template(), box_hi: ti.template(), n_tri: ti.i32, ground_on: ti.i32,
-            ground_z: ti.f32, mats: ti.template(), o, d, medium: ti.i32, eps: ti.f32,
-            transparent: ti.i32):
-    """Transmittance towards the sun along o + t d: (vec3, 1 if it crossed a dielectric)."""
-    tr = ti.Vector([1.0, 1.0, 1.0])
-    through = 0
-    cur = medium
-    k = 0
-    while k <= MAX_SHADOW_CROSSINGS:
-        mat, t, ng, _ns = _hit_scene(tri, tri_mat, child, box_lo, box_hi, n_tri,
-                                     ground_on, ground_z, o, d, INF)
-        if mat < 0:
-            break
-        props = mats[mat, 3]
-        if transparent == 0 or ti.cast(props.x, ti.i32) != TYPE_DIELECTRIC \
-                or k == MAX_SHADOW_CROSSINGS:
-            tr = ti.Vector([0.0, 0.0, 0.0])
-            break
-        tr *= _exp_vec(-mats[cur, 2] * t)
-        cos_i = ti.abs(d.dot(ng))
-        front = d.dot(ng) < 0.0
-        f = 0.0
-        if front:
-            f, _c = fresnel_dielectric(cos_i, mats[cur, 3].z, props.z)
-            cur = mat
-        else:
-            f, _c = fresnel_dielectric(cos_i, props.z, 1.0)
-            cur = MAT_AIR
-        tr *= 1.0 - f
-        through = 1
-        ngf = ng if front else -ng
-        o = o + t * d - ngf * eps
-        k += 1
-    return tr, through
 
 
 class PathTracer:

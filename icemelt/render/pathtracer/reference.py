@@ -4,12 +4,12 @@ renderer (sphere, cube, sphere_water, cube_water, furnace).
 Each is given once, in Mitsuba's y-up coordinates as the written reference has
 them, as a list of :class:`Shape` and the light and camera values; :func:`render_settings`
 and :func:`meshes` turn one into icemelt's z-up inputs, mapping (x, y, z) to
-(x, -z, y) (a quarter turn about x). Both renderers get the same triangle meshes,
-so their pictures can be compared pixel for pixel.
+(x, -z, y) (a quarter turn about x). Both renderers get the same triangle meshes
+for the ice and water, so their pictures can be compared pixel for pixel.
 
 Scene definitions: a sky of constant radiance 1, a directional sun of irradiance 3
 travelling along normalize(-0.4, -1, -0.5), a diffuse ground of albedo 0.5 (a 200 m
-square, in both renderers), smooth dielectrics with IOR 1.31 (ice) and 1.33 (water)
+square; icemelt may use its analytic plane instead), smooth dielectrics with IOR 1.31 (ice) and 1.33 (water)
 and no absorption, each 1 mm above what is below it, a 40 degree horizontal field of
 view at 960 x 540 from (0, 1.4, 4.5) towards (0, 0.75, 0).
 """
@@ -104,8 +104,13 @@ def fov_y(resolution: Sequence[int] = RESOLUTION) -> float:
     return math.degrees(2.0 * math.atan(math.tan(math.radians(FOV_X) / 2.0) * h / w))
 
 
-def render_settings(name: str, resolution: Sequence[int] = RESOLUTION, spp: int = 64) -> dict:
-    """icemelt's ``render`` section (a dict for Render.model_validate) of scene ``name``."""
+def render_settings(name: str, resolution: Sequence[int] = RESOLUTION, spp: int = 64,
+                    plane: bool = True) -> dict:
+    """icemelt's ``render`` section (a dict for Render.model_validate) of scene ``name``.
+
+    ``plane``: the ground is icemelt's analytic plane z = 0 (as in its own scenes)
+    rather than the 200 m square; pictures then differ in the strip between the
+    horizon and the square's far edge (:func:`far_edge_row`)."""
     furnace = name == "furnace"
     sun = to_z_up(-np.asarray(SUN_TRAVEL)) / np.linalg.norm(SUN_TRAVEL)
     return {
@@ -115,7 +120,8 @@ def render_settings(name: str, resolution: Sequence[int] = RESOLUTION, spp: int 
         "sky": {"type": "uniform", "color": [SKY] * 3},
         "sun": {"intensity": 0.0 if furnace else SUN_IRRADIANCE, "color": [1.0, 1.0, 1.0],
                 "direction": sun.tolist(), "angular_size": 0.53},
-        "ground": {"enabled": False},
+        "ground": {"enabled": plane and not furnace, "height": 0.0,
+                   "albedo": [GROUND_ALBEDO] * 3, "glossy": 0.0},
         "materials": {
             "ice": {"ior": IOR["ice"], "absorption": [0.0, 0.0, 0.0]},
             "water": {"ior": IOR["water"], "absorption": [0.0, 0.0, 0.0]},
@@ -124,7 +130,7 @@ def render_settings(name: str, resolution: Sequence[int] = RESOLUTION, spp: int 
     }
 
 
-def meshes(name: str) -> List[Tuple[object, str]]:
+def meshes(name: str, plane: bool = True) -> List[Tuple[object, str]]:
     """(trimesh.Trimesh in z-up metres, icemelt kind) pairs for PathTracer.set_meshes.
 
     The ground and the furnace sphere are icemelt ``solid`` objects (the scene's
@@ -133,6 +139,8 @@ def meshes(name: str) -> List[Tuple[object, str]]:
 
     out = []
     for s in shapes(name):
+        if plane and s.kind == "ground":
+            continue
         m = s.mesh.copy()
         v = to_z_up(m.vertices)
         mz = trimesh.Trimesh(v, np.asarray(m.faces), process=False)
@@ -148,8 +156,27 @@ def bounds(name: str) -> Tuple[np.ndarray, np.ndarray]:
     return pts.min(axis=0), pts.max(axis=0)
 
 
+def far_edge_row(resolution: Sequence[int] = RESOLUTION) -> int:
+    """First pixel row (from the top) below the 200 m ground square's far edge: the
+    rows from here down show the same thing with the plane and with the square."""
+    w, h = resolution
+    eye, target = np.asarray(EYE), np.asarray(TARGET)
+    fwd = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(fwd, (0.0, 1.0, 0.0))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    p = np.array([0.0, 0.0, -GROUND_HALF]) - eye
+    tan_y = math.tan(math.radians(fov_y(resolution)) / 2.0)
+    y_ndc = (p @ up) / (p @ fwd) / tan_y  # +1 top, -1 bottom
+    return int(math.ceil((1.0 - y_ndc) / 2.0 * h)) + 1
+
+
 def image_stats(img: np.ndarray, block: int = 4) -> Dict[str, float]:
-    """Mean over pixels and channels, and the block-averaged image for RMSE (block x block)."""
+    """Mean over pixels and channels, the mean below :func:`far_edge_row`, and the
+    block-averaged image for RMSE (block x block)."""
+    row = far_edge_row((img.shape[1], img.shape[0]))
     h, w = img.shape[0] // block * block, img.shape[1] // block * block
     blocks = img[:h, :w].reshape(h // block, block, w // block, block, -1).mean(axis=(1, 3))
-    return {"mean": float(img.mean(dtype=np.float64)), "blocks": blocks}
+    return {"mean": float(img.mean(dtype=np.float64)),
+            "mean_below": float(img[row:].mean(dtype=np.float64)), "blocks": blocks,
+            "block_row": row // block + 1}
