@@ -120,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--mode", choices=("path", "raster"), default=None,
                         help="path (path tracer) or raster (GGUI preview) (default: the "
                              "run's render.mode, path when that is none)")
+    render.add_argument("--cluster", metavar="RAY", default=None,
+                        help="render the frames as Ray tasks: ray (a local cluster, or the "
+                             "one RAY_ADDRESS names) or ray://HOST:PORT (needs icemelt[cluster])")
 
     export = sub.add_parser("export", parents=[common],
                             help="write USD or VTK files of a finished run, without simulating",
