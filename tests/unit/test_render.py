@@ -406,7 +406,7 @@ def test_cli_run_ends_with_the_video_and_how_to_render_again(tmp_path, capsys):
                          "--resolution 960 540 --spp 64")
     assert (run / "video.mp4").stat().st_size > 0
     assert cli.main(["run", str(scene), "--frames", "1", "--out", str(out), "-q",
-                     "--render", "none"]) == 0
+                     "--render", "none", "--overwrite"]) == 0
     assert capsys.readouterr().out.splitlines()[-1].startswith(
         f"no pictures (--render none); make them with: icemelt render {run} ")
 
