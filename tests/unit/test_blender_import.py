@@ -17,23 +17,11 @@ import pytest
 import trimesh
 
 from icemelt import cli
+from interop_scene import SCENE
 
 pytest.importorskip("pxr", reason="usd-core is not installed (pip install 'icemelt[usd]')")
 
 HERE = Path(__file__).resolve().parent
-SCENE = """\
-name: interop
-domain: {lo: [0, 0, 0], hi: [0.3, 0.2, 0.3]}
-spacing: 0.03
-time: {frames: 3, fps: 30}
-objects:
-  - {name: cube, kind: ice, primitive: {type: box, size: [0.09, 0.09, 0.09]},
-     position: [0.2, 0.1, 0.2], temperature: -5}
-  - {name: block, kind: solid, primitive: {type: box, size: [0.09, 0.12, 0.06]},
-     position: [0.2, 0.1, 0.04]}
-water_blocks:
-  - {lo: [0, 0, 0], hi: [0.12, 0.2, 0.15]}
-"""
 
 
 def _bpy_python() -> str:

@@ -10,26 +10,13 @@ import numpy as np
 import pytest
 
 from icemelt import cli
+from interop_scene import SCENE
 
 pytest.importorskip("vtkmodules", reason="vtk is not installed (pip install 'icemelt[vtk]')")
 from vtkmodules.util.numpy_support import vtk_to_numpy  # noqa: E402
 from vtkmodules.vtkIOXML import vtkXMLPolyDataReader  # noqa: E402
 
 
-#: Ice, water and a solid support in a small box: about 400 particles.
-SCENE = """\
-name: interop
-domain: {lo: [0, 0, 0], hi: [0.3, 0.2, 0.3]}
-spacing: 0.03
-time: {frames: 3, fps: 30}
-objects:
-  - {name: cube, kind: ice, primitive: {type: box, size: [0.09, 0.09, 0.09]},
-     position: [0.2, 0.1, 0.2], temperature: -5}
-  - {name: block, kind: solid, primitive: {type: box, size: [0.09, 0.12, 0.06]},
-     position: [0.2, 0.1, 0.04]}
-water_blocks:
-  - {lo: [0, 0, 0], hi: [0.12, 0.2, 0.15]}
-"""
 
 
 def _read_vtp(path):
