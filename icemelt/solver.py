@@ -8,13 +8,14 @@ switches off is an :class:`Off` that does nothing):
   4. forces      pressure (eq. 2), pair-mean viscosity (eq. 3), gravity, air buoyancy (eq. 6)
   5. heat        conduction between all kinds (eq. 1, Cleary & Monaghan 1999), emitters
   6. phase       enthalpy -> temperature; ice that absorbed its latent heat becomes water
-  7. rigid       (rigid.enabled) melted particles leave their bodies, bodies split into
-                 connected pieces, force and torque per body (fluid, gravity, contacts),
-                 integrate the bodies and place their particles
+  7. rigid       (rigid.enabled) melted particles leave their bodies, refrozen ones join
+                 them, bodies split into connected pieces; force and torque of fluid and
+                 gravity per body, then sub-steps of contacts, body integration and
+                 rigid placement (:mod:`icemelt.rigid.substeps`)
   8. integrate   symplectic Euler for fluid particles, domain backstop
   9. guard + dt  the step's one host read (:class:`~icemelt.guard.StepGuard`): blow-up
-                 checks, then the next step from the CFL, force, viscosity,
-                 heat-diffusion and contact limits (:mod:`icemelt.timestep`)
+                 checks, then the next step from the CFL, force, viscosity and
+                 heat-diffusion limits (:mod:`icemelt.timestep`)
 With sph.frozen only 1, 2 (for the neighbour lists), 5, 6 and 9 run.
 
 Stage timers synchronise the device only when ``profile`` is set (``--profile``, the
@@ -114,8 +115,9 @@ class Simulation:
         self.sph = WCSPH(self.particles, self.grid, self.params, self.materials, self.guard,
                          heat=self.heat)
         if model.rigid is not None:
+            can_freeze = self.built.counts["water"] if model.thermal.refreezing else 0
             self.rigid = RigidBodies(self.particles, self.grid, model.rigid,
-                                     n_ice=self.built.counts["ice"], guard=self.guard)
+                                     n_ice=self.built.counts["ice"] + can_freeze, guard=self.guard)
         moving = not scene.sph.frozen
         on = lambda cond, name, fn: Stage(name, fn, T) if cond else Off()  # noqa: E731
         self.stage_neighbors = Stage("neighbors", self._neighbors, T)

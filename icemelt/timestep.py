@@ -4,7 +4,8 @@ The step is the smallest of: the CFL limit cfl s / (c0 + v_max), the force limit
 0.25 sqrt(s / a_max), the viscous limit 0.125 s^2 / nu_max, the heat-diffusion
 limit HEAT_DT_COEFF s^2 / alpha and ``time.max_dt``, with s the spacing (=
 smoothing length) and alpha the largest pair diffusivity times heat.time_scale;
-with rigid ice also 0.1 sqrt(m_p / k) of the contact springs.
+the contact springs of rigid ice (0.1 sqrt(m_p / k)) bound the rigid stage's sub-steps
+only (:mod:`icemelt.rigid.substeps`), not the step.
 """
 import math
 from dataclasses import dataclass
@@ -19,8 +20,8 @@ HEAT_DT_COEFF = 0.25
 
 @dataclass
 class StepLimits:
-    """Time-step limits (s): CFL (sound + flow), force, viscous, heat, rigid contact;
-    ``dt`` the smallest."""
+    """Time-step limits (s): CFL (sound + flow), force, viscous, heat; ``dt`` the
+    smallest. ``contact`` is the rigid sub-step limit, not part of ``dt``."""
 
     cfl: float
     force: float
@@ -47,4 +48,4 @@ def step_limits(params, materials, scene, alpha_heat: float, a_max: float, v_max
     viscous = 0.125 * s * s / nu if nu > 0 else math.inf
     contact = rigid.dt_limit if rigid is not None else math.inf
     return StepLimits(cfl=cfl, force=force, viscous=viscous, heat=heat, contact=contact,
-                      dt=min(scene.time.max_dt, cfl, force, viscous, heat, contact))
+                      dt=min(scene.time.max_dt, cfl, force, viscous, heat))

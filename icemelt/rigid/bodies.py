@@ -5,8 +5,15 @@ particles. A body keeps its index for life: the ice objects start as bodies 0, 1
 (their object index), and when a body splits its largest piece keeps the index and
 the others take new ones (``next_id`` up). Melted particles never rejoin a body, so a
 body of k particles yields at most k - 1 new ones, and fields of length ``capacity``
-= 2 x the ice particles at the start (plus the object indices) hold every body ever
-made. Per body:
+= 2 x the particles that can be ice (the ice at the start, and the water when it can
+refreeze; plus the object indices and one slot for refrozen ice) hold every body ever
+made.
+
+Refrozen water joins the body it touches (an ice particle of a body within 1.5
+spacings; the lowest index when several) on the step it freezes, with its momentum.
+Refrozen water that touches no body waits, still, for the next connected-piece search
+(at most ``rigid.split_every`` steps), where its connected pieces become new bodies.
+Per body:
 
   mass   f32 (kg)          sum_i m_i
   com    vec3 (m)          centre of mass c
@@ -19,10 +26,10 @@ made. Per body:
                            is L; the tiny isotropic term keeps one particle or a
                            row of them invertible)
   R, w, vel                rotation, angular velocity (rad/s), velocity (m/s) after the step
-  F, tau                   force (N) and torque (N m) of the step
+  (the sub-step fields are listed in :mod:`icemelt.rigid.substeps`)
 
 Particles carry ``body`` and the body-frame offset ``r0`` in the model struct (they
-travel with the reorder) and are placed rigidly every step:
+travel with the reorder) and are placed rigidly every sub-step:
 x_i = c + R r0_i, v_i = v + w x (x_i - c).
 
 (Re)building a body from its particles sums P = sum m_i v_i and
@@ -33,23 +40,20 @@ import logging
 
 import taichi as ti
 
-from icemelt.guard import BAD_RIGID, ESCAPED_RIGID, V2_RIGID
-from icemelt.rigid.contact import (RigidParams, contact_force, face_bit, face_contact_force,
-                                   face_normal)
-from icemelt.rigid.integrate import advance_orientation, angular_velocity, quat_to_matrix
+from icemelt.rigid.contact import RigidParams, face_bit
 from icemelt.rigid.pieces import DETACHED, LIVE_BODIES, N_PIECES, NEXT_ID, Pieces
+from icemelt.rigid.substeps import BodyMotion
 from icemelt.state import KIND_ICE, KIND_SOLID
 
 log = logging.getLogger(__name__)
 
-ContactAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, m=ti.f32, b=ti.i32, dt=ti.f32)
-
 
 @ti.data_oriented
-class RigidBodies:
+class RigidBodies(BodyMotion):
     """Rigid ice bodies over :class:`~icemelt.state.Particles`; uses the neighbour
     lists of the step (ice particles must gather them: ``SPHParams.gather_static``).
-    Writes max |v|^2, NaN/inf and escaped particles into the step guard."""
+    Writes max |v|^2, NaN/inf and escaped particles into the step guard. ``n_ice``: the
+    particles that can be ice (see the module docstring)."""
 
     def __init__(self, particles, grid, params: RigidParams, n_ice: int, guard):
         self.P = particles
@@ -58,7 +62,8 @@ class RigidBodies:
         self.guard = guard
         n = particles.n
         first = int(particles.model.body.to_numpy().max(initial=-1)) + 1
-        self.capacity = cap = max(1, 2 * int(n_ice) + first)
+        self.capacity = cap = max(1, 2 * int(n_ice) + first) + 1
+        self.orphan = cap - 1   # refrozen ice that touches no body, at a piece search
         self.next_id = first
         self.mass = ti.field(ti.f32, cap)
         self.com = ti.Vector.field(3, ti.f32, cap)
@@ -73,6 +78,7 @@ class RigidBodies:
         self.tau = ti.Vector.field(3, ti.f32, cap)
         self._mx = ti.Vector.field(3, ti.f32, cap)
         self._inertia = ti.Matrix.field(3, 3, ti.f32, cap)
+        self._alloc_motion(cap, n)
         self.pieces = Pieces(particles, grid, params.diameter, cap)
         self.counter = self.pieces.counter
         # solid particles near ice this step and their exposed faces (contact.py)
@@ -90,9 +96,9 @@ class RigidBodies:
     def _make_tasks(self):
         P = self.P
         d = self.prm.diameter
-        k = self.prm.stiffness
-        zeta = self.prm.zeta
         reach2 = 3.0 * d * d  # a face contact needs |r| < sqrt(3) d (gap and two tents < d)
+        link2 = (1.5 * d) ** 2
+        orphan = self.orphan
 
         @ti.func
         def mark_task(i, j, r_vec, r2, stamp: ti.template()):
@@ -106,26 +112,16 @@ class RigidBodies:
                 acc |= face_bit(r_vec, d)
 
         @ti.func
-        def contact_task(i, j, r_vec, r2, acc: ti.template()):
-            kind_j = P.model.kind[j]
+        def join_task(i, j, r_vec, r2, acc: ti.template()):
             b_j = P.model.body[j]
-            if kind_j == KIND_SOLID:
-                if r2 < reach2:
-                    n_j = face_normal(r_vec, self.exposed[j])
-                    acc.f += face_contact_force(r_vec, n_j, acc.v, acc.m, acc.dt, d, k, zeta,
-                                                ti.static(self.prm.mu_solid))
-            elif r2 > 0.0 and r2 < d * d and kind_j == KIND_ICE and b_j != acc.b:
-                v_j = ti.Vector([0.0, 0.0, 0.0])
-                m_eff = acc.m
-                if b_j >= 0:   # another body; ice outside bodies (refrozen) is still
-                    v_j = P.state.v[j]
-                    m_eff = acc.m * P.model.m[j] / (acc.m + P.model.m[j])
-                acc.f += contact_force(r_vec, ti.sqrt(r2), acc.v - v_j, m_eff, acc.dt,
-                                       d, k, zeta, ti.static(self.prm.mu_ice))
+            if r2 < link2 and b_j >= 0 and b_j != orphan and P.model.kind[j] == KIND_ICE:
+                if b_j < acc:
+                    acc += b_j - acc
 
-        self._contact_task = contact_task
         self._mark_task = mark_task
         self._faces_task = faces_task
+        self._join_task = join_task
+        self._make_contact_task()
 
     # -- bodies from particles: each kernel one pass; a pass with nothing to do (no
     # -- particle melted, no split) returns at once, decided on the device ---------------
@@ -137,6 +133,26 @@ class RigidBodies:
             if self.P.model.body[i] >= 0 and self.P.model.kind[i] != KIND_ICE:
                 self.P.model.body[i] = -1
                 self.counter[DETACHED] += 1
+
+    @ti.kernel
+    def _join_frozen(self, n: ti.i32):
+        """Refrozen ice (ice outside bodies) joins the body it touches, if any."""
+        for i in range(n):
+            if self.P.model.kind[i] == KIND_ICE and self.P.model.body[i] < 0:
+                b = self.capacity
+                self.grid.for_each_neighbor(i, self.P.state.x, self._join_task, b)
+                if b < self.capacity:
+                    self.P.model.body[i] = b
+                    self.counter[DETACHED] += 1   # topology changed: rebuild
+
+    @ti.kernel
+    def _adopt_orphans(self, n: ti.i32):
+        """Refrozen ice that joined no body goes to the orphan slot, whose connected
+        pieces the piece search turns into new bodies."""
+        orphan = ti.static(self.orphan)
+        for i in range(n):
+            if self.P.model.kind[i] == KIND_ICE and self.P.model.body[i] < 0:
+                self.P.model.body[i] = orphan
 
     @ti.func
     def _rebuilding(self, force):
@@ -222,8 +238,10 @@ class RigidBodies:
         bodies means nothing split and the bodies are left as they are. Only the
         split steps read values back to the host."""
         self._detach(n)
+        self._join_frozen(n)
         force = False
         if not self._built or self.steps % self.prm.split_every == 0:
+            self._adopt_orphans(n)
             self.pieces.find(n, self.next_id)
             c = self.counter.to_numpy()
             # live bodies as the last step's rebuild pass counted them
@@ -261,82 +279,8 @@ class RigidBodies:
                            self._faces_task, occupied)
             self.exposed[j] = ~occupied & 63
 
-    @ti.kernel
-    def _clear_forces(self):
-        for b in range(self.capacity):
-            self.F[b] = ti.Vector([0.0, 0.0, 0.0])
-            self.tau[b] = ti.Vector([0.0, 0.0, 0.0])
-
-    @ti.kernel
-    def _sum_forces(self, n: ti.i32, dt: ti.f32):
-        """Force and torque per body: m a of its particles (fluid + gravity) plus contacts."""
-        for i in range(n):
-            b = self.P.model.body[i]
-            if b >= 0:
-                m = self.P.model.m[i]
-                acc = ContactAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=self.P.state.v[i], m=m, b=b, dt=dt)
-                self.grid.for_each_neighbor(i, self.P.state.x, self._contact_task, acc)
-                f = m * self.P.a[i] + acc.f
-                self.F[b] += f
-                self.tau[b] += (self.P.state.x[i] - self.com[b]).cross(f)
-
-    @ti.kernel
-    def _integrate_bodies(self, dt: ti.f32):
-        for b in range(self.capacity):
-            if self.mass[b] > 0.0:
-                self.lin[b] += dt * self.F[b]
-                self.ang[b] += dt * self.tau[b]
-                v = self.lin[b] / self.mass[b]
-                self.com[b] += dt * v
-                w = angular_velocity(self.R[b], self.I0_inv[b], self.ang[b])
-                q = advance_orientation(self.q[b], w, dt)
-                R = quat_to_matrix(q)
-                self.q[b] = q
-                self.R[b] = R
-                self.vel[b] = v
-                self.w[b] = angular_velocity(R, self.I0_inv[b], self.ang[b])
-
-    @ti.kernel
-    def _place_particles(self, n: ti.i32):
-        """x_i = c + R r0_i, v_i = v + w x (x_i - c); NaN/inf and escape checks."""
-        self.guard.stats[V2_RIGID] = 0
-        self.guard.stats[BAD_RIGID] = 0
-        self.guard.stats[ESCAPED_RIGID] = 0
-        lo = ti.Vector(ti.static(self._escape_lo))
-        hi = ti.Vector(ti.static(self._escape_hi))
-        for i in range(n):
-            b = self.P.model.body[i]
-            if b >= 0:
-                c = self.com[b]
-                x = c + self.R[b] @ self.P.model.r0[i]
-                v = self.vel[b] + self.w[b].cross(x - c)
-                bad = 0
-                out = 0
-                for d in ti.static(range(3)):
-                    if (ti.bit_cast(x[d], ti.i32) & 0x7F800000) == 0x7F800000:
-                        bad = 1
-                    if x[d] < lo[d] or x[d] > hi[d]:
-                        out = 1
-                if bad:
-                    self.guard.count(BAD_RIGID)
-                elif out:
-                    self.guard.count(ESCAPED_RIGID)
-                self.P.state.x[i] = x
-                self.P.state.v[i] = v
-                self.guard.max_bits(V2_RIGID, v.dot(v))
-
-    def advance(self, n: int, dt: float, stamp: int) -> None:
-        """Exposed faces of the solid particles near ice; sum force and torque per body,
-        integrate the bodies, place their particles rigidly."""
-        self._mark_near(n, stamp)
-        self._exposed_faces()
-        self._clear_forces()
-        self._sum_forces(n, dt)
-        self._integrate_bodies(dt)
-        self._place_particles(n)
-
     def step(self, n: int, dt: float) -> None:
-        """The rigid stage: topology changes, then one step of every body."""
+        """The rigid stage: topology changes, then the sub-steps of every body."""
         self.update_topology(n)
         self.advance(n, dt, self.steps + 1)
         self.steps += 1

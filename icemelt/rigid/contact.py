@@ -6,15 +6,27 @@ Two particles of diameter d (the spacing) touch when r_ij < d. With n = r_ij / r
 overlap delta = d - r, relative velocity v_ij = v_i - v_j, v_n = v_ij . n:
 
     f_n = max(k delta - c_n v_n, 0)                  (no adhesion)
-    c_n = 2 zeta sqrt(m_eff k),  zeta = -ln e / sqrt(pi^2 + ln^2 e)
-    f_t = -min(mu f_n, m_eff |v_t| / dt) v_t / |v_t|   (Coulomb, v_t = v_ij - v_n n)
+    c_n = 2 zeta sqrt(m_eff k),  zeta from e for the clipped force (clipped_restitution)
+    f_t = -min(mu f_n, m_eff |v_t| / dt) v_t / |v_t|   (Coulomb, v_t = u_ij - (u_ij . n) n)
 
-e is the restitution of one contact, m_eff the pair's reduced mass (the ice
-particle's own mass against a solid). Departure from Cundall & Strack: no
+e is the restitution of one contact. m_eff is the body's share of its effective mass
+at the contact, not one particle's mass: a body of many particles touching along a
+patch moves as a whole, so the dashpot and the friction cap must see the body. For a
+load spread over the contact patch of body b (weights w_i, W = sum w_i, moment arms
+(r_i x n_i), all of the previous rigid sub-step),
+
+    1 / M_b,patch = 1 / M_b + m_b . I_b^-1 m_b,   m_b = sum_i w_i (r_i x n_i) / W   (world I)
+    m_eff,i = w_i M_b,patch / W                   (two bodies: 1/m_eff = 1/m_a + 1/m_b)
+
+which is 1 / M + (r x n) . I^-1 (r x n) for a single contact and M / W for a body
+resting flat, so that the sum of the dashpots, sum 2 zeta sqrt(m_eff,i k w_i) =
+2 zeta sqrt(M k W), damps the whole body at zeta (its restitution is e), and the sum
+of the friction caps, sum m_eff,i |v_t| / dt = M |v_t| / dt, stops a sliding body in
+one step. The slip v_t is predicted over the step with the body's acceleration from
+gravity and the fluid, so friction below the Coulomb limit holds a body still instead
+of letting it creep by g sin(angle) dt a step. Departure from Cundall & Strack: no
 tangential spring (it needs per-contact history, which the per-step reorder of the
-particle arrays does not keep); the friction below the Coulomb limit is the force
-that stops the relative sliding in one step, so a body held by friction creeps at
-most about g sin(angle) dt per step instead of sliding.
+particle arrays does not keep).
 
 Ice against solids and walls: the faces of a solid, not its particles. Spheres on a
 lattice make an egg crate: a body's bottom particles drop between the floor's
@@ -40,10 +52,38 @@ from dataclasses import dataclass
 import taichi as ti
 
 
+def clipped_restitution(zeta: float) -> float:
+    """Restitution of a linear spring-dashpot contact whose force is clipped at zero
+    (no adhesion): the contact ends when k delta + c d(delta)/dt reaches zero, before
+    the spring is relaxed, so e is larger than the unclipped exp(-pi zeta / sqrt(1 -
+    zeta^2)) and reaches 0 only as zeta grows past 1 (Schwager & Poeschel 2007). Closed
+    forms of the damped oscillator in units omega = 1, delta(0) = 0, delta'(0) = 1."""
+    if zeta <= 0.0:
+        return 1.0
+    if abs(zeta - 1.0) < 1e-6:
+        zeta = 1.0 + 1e-6
+    if zeta < 1.0:
+        wd = math.sqrt(1.0 - zeta * zeta)
+        t = math.atan2(2.0 * zeta * wd, 2.0 * zeta * zeta - 1.0) / wd
+        return abs(math.exp(-zeta * t) * (math.cos(wd * t) - zeta / wd * math.sin(wd * t)))
+    s = math.sqrt(zeta * zeta - 1.0)
+    r1, r2 = -zeta + s, -zeta - s
+    t = math.log((1.0 + 2.0 * zeta * r2) / (1.0 + 2.0 * zeta * r1)) / (2.0 * s)
+    return abs((r1 * math.exp(r1 * t) - r2 * math.exp(r2 * t)) / (2.0 * s))
+
+
 def damping_ratio(restitution: float) -> float:
-    """zeta of a linear spring-dashpot with coefficient of restitution e (-)."""
-    ln_e = math.log(restitution)
-    return -ln_e / math.sqrt(math.pi ** 2 + ln_e ** 2)
+    """zeta of a no-adhesion linear spring-dashpot with coefficient of restitution e (-):
+    the root of clipped_restitution(zeta) = e (bisection; e falls with zeta)."""
+    if restitution >= 1.0:
+        return 0.0
+    lo, hi = 0.0, 1.0
+    while clipped_restitution(hi) > restitution:
+        hi *= 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if clipped_restitution(mid) > restitution else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 def default_stiffness(m_particle: float, gravity: float, spacing: float) -> float:
@@ -52,7 +92,9 @@ def default_stiffness(m_particle: float, gravity: float, spacing: float) -> floa
 
 
 def contact_dt(m_particle: float, stiffness: float) -> float:
-    """Step limit 0.1 sqrt(m_p / k) (s): about 60 steps per contact oscillation."""
+    """Sub-step limit 0.1 sqrt(m_p / k) (s) of the rigid stage: about 60 sub-steps per
+    contact oscillation of a one-particle body (a body of more particles on the same
+    springs oscillates more slowly)."""
     return 0.1 * math.sqrt(m_particle / stiffness)
 
 
@@ -72,7 +114,13 @@ class RigidParams:
 
     @property
     def dt_limit(self) -> float:
-        return contact_dt(self.m_particle, self.stiffness)
+        """Longest rigid sub-step (s); the fluid step is not bound by it. Shorter by
+        zeta above 1 (a low restitution), which keeps the explicit dashpot stable."""
+        return contact_dt(self.m_particle, self.stiffness) / max(1.0, self.zeta)
+
+    def substeps(self, dt: float) -> int:
+        """Rigid sub-steps in a fluid step of ``dt`` (s)."""
+        return max(1, int(math.ceil(dt / self.dt_limit - 1e-6)))
 
 
 @ti.func
@@ -111,23 +159,36 @@ def face_normal(r_vec, exposed):
 
 
 @ti.func
-def face_contact_force(r_vec, n, v, m_eff, dt, d, k, zeta, mu):
-    """Force on ice particle i from the face of solid particle j with outward unit
-    normal n (N; zero for n = 0): r_vec = x_i - x_j, v the velocity of i (the solid
-    is still). Only for -d/2 < g < d: an ice particle more than half a spacing behind
-    the face's particle is past it (a deeper particle holds it); without that bound
-    the outer layer of a two-layer wall, whose only exposed face looks outwards, would
-    pull a deeply pressed ice particle through the wall."""
+def face_weight(r_vec, n, d):
+    """Tent weight w of the contact of ice particle i with the face (outward normal n,
+    zero for none) of solid particle j, r_vec = x_i - x_j: zero unless -d/2 < g < d."""
     g = r_vec.dot(n)
     t = r_vec - g * n
     w = 1.0
     for a in ti.static(range(3)):
         w *= ti.max(1.0 - ti.abs(t[a]) / d, 0.0)
+    if g <= -0.5 * d or g >= d or n.dot(n) < 0.5:
+        w = 0.0
+    return w
+
+
+@ti.func
+def face_contact_force(r_vec, n, v, u, m_eff, dt, d, k, zeta, mu):
+    """Force on ice particle i from the face of solid particle j with outward unit
+    normal n (N; zero for n = 0): r_vec = x_i - x_j, v the velocity of i (the solid
+    is still), u its velocity predicted over dt without contacts (for the slip), m_eff
+    the body's effective mass per unit contact weight (module docstring).
+    Only for -d/2 < g < d: an ice particle more than half a spacing behind
+    the face's particle is past it (a deeper particle holds it); without that bound
+    the outer layer of a two-layer wall, whose only exposed face looks outwards, would
+    pull a deeply pressed ice particle through the wall."""
+    g = r_vec.dot(n)
+    w = face_weight(r_vec, n, d)
     f = ti.Vector([0.0, 0.0, 0.0])
-    if g > -0.5 * d and g < d and w > 0.0 and n.dot(n) > 0.5:
+    if w > 0.0:
         v_n = v.dot(n)
         f_n = w * ti.max(k * (d - g) - 2.0 * zeta * ti.sqrt(m_eff * k) * v_n, 0.0)
-        v_t = v - v_n * n
+        v_t = u - u.dot(n) * n
         s_t = v_t.norm()
         f = f_n * n
         if s_t > 1e-12:
@@ -136,14 +197,34 @@ def face_contact_force(r_vec, n, v, m_eff, dt, d, k, zeta, mu):
 
 
 @ti.func
-def contact_force(r_vec, r, v_ij, m_eff, dt, d, k, zeta, mu):
-    """Force on i from j (N) for r = |r_vec| < d, r_vec = x_i - x_j."""
+def contact_force(r_vec, r, v_ij, u_ij, m_eff, dt, d, k, zeta, mu):
+    """Force on i from j (N) for r = |r_vec| < d, r_vec = x_i - x_j; v_ij the relative
+    velocity, u_ij the same predicted over dt without contacts."""
     n = r_vec / r
     v_n = v_ij.dot(n)
     f_n = ti.max(k * (d - r) - 2.0 * zeta * ti.sqrt(m_eff * k) * v_n, 0.0)
-    v_t = v_ij - v_n * n
+    v_t = u_ij - u_ij.dot(n) * n
     s_t = v_t.norm()
     f = f_n * n
     if s_t > 1e-12:
         f -= (ti.min(mu * f_n, m_eff * s_t / dt) / s_t) * v_t
     return f
+
+
+@ti.func
+def patch_inverse_mass(mass, I_inv, W, arm):
+    """1 / m_eff per unit contact weight of a body (1/kg): W (1 / M + m . I^-1 m) with
+    m = arm / W, arm = sum_i w_i (r_i x n_i) (module docstring); 0 without contacts."""
+    inv = 0.0
+    if W > 0.0 and mass > 0.0:
+        m = arm / W
+        inv = W * (1.0 / mass + m.dot(I_inv @ m))
+    return inv
+
+
+@ti.func
+def point_inverse_mass(mass, I_inv, r, n):
+    """1 / M + (r x n) . I^-1 (r x n) (1/kg): a body's inverse effective mass at one
+    contact at offset r from its centre with normal n."""
+    c = r.cross(n)
+    return 1.0 / mass + c.dot(I_inv @ c)

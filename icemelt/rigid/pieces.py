@@ -7,6 +7,8 @@ fall to the smallest index of the piece by min-label sweeps over the neighbour l
 
 Body indices are kept for life: the largest piece of a body (ties: the lowest root)
 keeps the body's index, every other piece takes the next free index, in root order.
+The last body slot (``capacity - 1``) collects refrozen ice that touches no body: all of
+its pieces take new indices.
 That order comes from a blocked exclusive prefix sum over the particles (serial
 inside blocks of ``SCAN_BLOCK`` particles, parallel over blocks), so no kernel walks
 all particles on one thread.
@@ -33,6 +35,7 @@ class Pieces:
         self.grid = grid
         n = particles.n
         self.capacity = capacity
+        self.orphan = capacity - 1
         self.label = ti.field(ti.i32, n)     # connected-component label
         self.new_id = ti.field(ti.i32, n)    # body index of a root label
         self.piece = ti.field(ti.i32, n)     # particles of the piece rooted here
@@ -108,7 +111,8 @@ class Pieces:
     def _is_new_root(self, i):
         """1 when particle i roots a piece that does not keep its body's index."""
         new = 0
-        if self.label[i] == i and self.winner[self.P.model.body[i]] != i:
+        b = self.P.model.body[i]
+        if self.label[i] == i and (self.winner[b] != i or b == ti.static(self.orphan)):
             new = 1
         return new
 
@@ -140,8 +144,9 @@ class Pieces:
         for i in range(n):
             if self.label[i] == i:
                 ti.atomic_add(self.counter[N_PIECES], 1)
-                if self.winner[self.P.model.body[i]] == i:
-                    self.new_id[i] = self.P.model.body[i]
+                b = self.P.model.body[i]
+                if self.winner[b] == i and b != ti.static(self.orphan):
+                    self.new_id[i] = b
                 else:
                     self.new_id[i] = next_id + self.block_sum[i // SCAN_BLOCK] + self.rank[i]
 

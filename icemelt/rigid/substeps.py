@@ -1,0 +1,232 @@
+"""The motion of rigid ice bodies on sub-steps of the fluid step (DESIGN.md stage 7).
+
+Contact springs stiff enough to hold a body need steps of 0.1 sqrt(m_p / k); the fluid
+needs far longer ones (the sound-speed limit). So the rigid stage takes
+k = ceil(dt / dt_contact) sub-steps of dt / k inside one fluid step: the force and
+torque of the fluid and gravity on each body are summed once per fluid step (from the
+accelerations of the forces pass) and held fixed, while the contacts with the solids
+and between bodies are evaluated again on every sub-step, with the particles placed
+rigidly after each. The neighbour lists of the fluid step serve every sub-step: a body
+moves less than a fraction of a spacing within one step (the CFL limit includes the
+rigid speeds), well inside the list radius.
+
+Contacts see the body's effective mass at the contact patch (:mod:`icemelt.rigid.contact`):
+every sub-step sums, per body, the contact weights W and the moment arms
+sum w (r x n), and the next sub-step turns them into the body's inverse mass per unit
+contact weight, ``inv_share``. A body without contacts on the last sub-step meets its
+first ones undamped for that one sub-step, each with the point effective mass.
+
+Each pass loops over the particles of bodies only, listed once per fluid step
+(``members``), or over the bodies.
+"""
+import taichi as ti
+
+from icemelt.guard import BAD_RIGID, ESCAPED_RIGID, V2_RIGID
+from icemelt.rigid.contact import (contact_force, face_contact_force, face_normal, face_weight,
+                                   patch_inverse_mass, point_inverse_mass)
+from icemelt.rigid.integrate import advance_orientation, angular_velocity, quat_to_matrix
+from icemelt.state import KIND_ICE, KIND_SOLID
+
+ContactAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, u=ti.math.vec3, r=ti.math.vec3,
+                             arm=ti.math.vec3, w=ti.f32, inv=ti.f32, b=ti.i32, dt=ti.f32)
+
+
+@ti.data_oriented
+class BodyMotion:
+    """Sub-stepped motion of the bodies of :class:`~icemelt.rigid.bodies.RigidBodies`
+    (which it is mixed into: it uses that class's body and particle fields).
+
+    Fields (per body, capacity entries): F_ext, tau_ext (N, N m) fluid and gravity of the
+    fluid step; F, tau contact force and torque of the sub-step; impulse (N s) contact
+    impulse of the last fluid step; Iw_inv world inverse inertia; W, arm the contact
+    weights and moment arms summed over the sub-step; inv_share (1/kg) see the module
+    docstring. ``members`` (n) the particles of bodies, ``n_members`` their count.
+    """
+
+    def _alloc_motion(self, cap: int, n: int):
+        self.F_ext = ti.Vector.field(3, ti.f32, cap)
+        self.tau_ext = ti.Vector.field(3, ti.f32, cap)
+        self.impulse = ti.Vector.field(3, ti.f32, cap)
+        self.Iw_inv = ti.Matrix.field(3, 3, ti.f32, cap)
+        self.W = ti.field(ti.f32, cap)
+        self.arm = ti.Vector.field(3, ti.f32, cap)
+        self.inv_share = ti.field(ti.f32, cap)
+        self.members = ti.field(ti.i32, n)
+        self.n_members = ti.field(ti.i32, ())
+        self.last_dt = 0.0
+
+    def _make_contact_task(self):
+        P = self.P
+        d = self.prm.diameter
+        k = self.prm.stiffness
+        zeta = self.prm.zeta
+        reach2 = 3.0 * d * d  # a face contact needs |r| < sqrt(3) d (gap and two tents < d)
+
+        @ti.func
+        def share(b, inv, r, n):
+            """Inverse effective mass of body b at a contact (1/kg) and whether the
+            patch value (damped contact) was available."""
+            damped = 1
+            out = inv
+            if inv <= 0.0:
+                out = point_inverse_mass(self.mass[b], self.Iw_inv[b], r, n)
+                damped = 0
+            return out, damped
+
+        @ti.func
+        def contact_task(i, j, r_vec, r2, acc: ti.template()):
+            kind_j = P.model.kind[j]
+            b_j = P.model.body[j]
+            if kind_j == KIND_SOLID:
+                if r2 < reach2:
+                    n_j = face_normal(r_vec, self.exposed[j])
+                    w = face_weight(r_vec, n_j, d)
+                    if w > 0.0:
+                        inv, damped = share(acc.b, acc.inv, acc.r, n_j)
+                        f = face_contact_force(r_vec, n_j, acc.v, acc.u, 1.0 / inv, acc.dt, d, k,
+                                               zeta * damped, ti.static(self.prm.mu_solid))
+                        acc.f += f   # the patch counts every overlapping contact, so
+                        acc.w += w   # a clipped one (f_n = 0) keeps its dashpot damped
+                        acc.arm += w * acc.r.cross(n_j)
+            elif r2 > 0.0 and r2 < d * d and kind_j == KIND_ICE and b_j != acc.b:
+                r = ti.sqrt(r2)
+                n = r_vec / r
+                inv, damped = share(acc.b, acc.inv, acc.r, n)
+                v_j = ti.Vector([0.0, 0.0, 0.0])
+                u_j = ti.Vector([0.0, 0.0, 0.0])
+                if b_j >= 0:   # another body; ice outside bodies (refrozen, not yet a
+                    # body) is still
+                    v_j = P.state.v[j]
+                    u_j = v_j + acc.dt * self.F_ext[b_j] / self.mass[b_j]
+                    inv_j, damped_j = share(b_j, self.inv_share[b_j], P.state.x[j] - self.com[b_j], -n)
+                    inv += inv_j
+                    damped *= damped_j
+                f = contact_force(r_vec, r, acc.v - v_j, acc.u - u_j, 1.0 / inv, acc.dt, d, k,
+                                  zeta * damped, ti.static(self.prm.mu_ice))
+                acc.f += f
+                acc.w += 1.0
+                acc.arm += acc.r.cross(n)
+
+        self._contact_task = contact_task
+
+    @ti.kernel
+    def _begin_step(self):
+        """Clear the step's sums; the world inverse inertia of every body."""
+        self.guard.stats[V2_RIGID] = 0
+        self.guard.stats[BAD_RIGID] = 0
+        self.guard.stats[ESCAPED_RIGID] = 0
+        for b in range(self.capacity):
+            self.F_ext[b] = ti.Vector([0.0, 0.0, 0.0])
+            self.tau_ext[b] = ti.Vector([0.0, 0.0, 0.0])
+            self.F[b] = ti.Vector([0.0, 0.0, 0.0])
+            self.tau[b] = ti.Vector([0.0, 0.0, 0.0])
+            self.impulse[b] = ti.Vector([0.0, 0.0, 0.0])
+            self.Iw_inv[b] = self.R[b] @ self.I0_inv[b] @ self.R[b].transpose()
+
+    @ti.kernel
+    def _sum_fluid(self, n: ti.i32):
+        """Force and torque of fluid and gravity per body (m a of its particles, from the
+        forces pass); lists the particles of bodies."""
+        self.n_members[None] = 0
+        for i in range(n):
+            b = self.P.model.body[i]
+            if b >= 0:
+                f = self.P.model.m[i] * self.P.a[i]
+                self.F_ext[b] += f
+                self.tau_ext[b] += (self.P.state.x[i] - self.com[b]).cross(f)
+                self.members[ti.atomic_add(self.n_members[None], 1)] = i
+
+    @ti.kernel
+    def _sum_contacts(self, dt: ti.f32):
+        """Contact force and torque per body, contact weights and moment arms."""
+        for t in range(self.n_members[None]):
+            i = self.members[t]
+            b = self.P.model.body[i]
+            v = self.P.state.v[i]
+            acc = ContactAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=v,
+                             u=v + dt * self.F_ext[b] / self.mass[b],
+                             r=self.P.state.x[i] - self.com[b], arm=ti.Vector([0.0, 0.0, 0.0]),
+                             w=0.0, inv=self.inv_share[b], b=b, dt=dt)
+            self.grid.for_each_neighbor(i, self.P.state.x, self._contact_task, acc)
+            if acc.w > 0.0:
+                self.F[b] += acc.f
+                self.tau[b] += acc.r.cross(acc.f)
+                self.W[b] += acc.w
+                self.arm[b] += acc.arm
+
+    @ti.kernel
+    def _integrate_bodies(self, dt: ti.f32):
+        """Symplectic Euler of P and L with the held fluid force and the sub-step's contact
+        force (:mod:`icemelt.rigid.integrate`); the next sub-step's inv_share."""
+        for b in range(self.capacity):
+            if self.mass[b] > 0.0:
+                self.lin[b] += dt * (self.F_ext[b] + self.F[b])
+                self.ang[b] += dt * (self.tau_ext[b] + self.tau[b])
+                self.impulse[b] += dt * self.F[b]
+                v = self.lin[b] / self.mass[b]
+                self.com[b] += dt * v
+                w = angular_velocity(self.R[b], self.I0_inv[b], self.ang[b])
+                q = advance_orientation(self.q[b], w, dt)
+                R = quat_to_matrix(q)
+                self.q[b] = q
+                self.R[b] = R
+                self.vel[b] = v
+                self.w[b] = angular_velocity(R, self.I0_inv[b], self.ang[b])
+                self.Iw_inv[b] = R @ self.I0_inv[b] @ R.transpose()
+                self.inv_share[b] = patch_inverse_mass(self.mass[b], self.Iw_inv[b], self.W[b],
+                                                       self.arm[b])
+            self.F[b] = ti.Vector([0.0, 0.0, 0.0])
+            self.tau[b] = ti.Vector([0.0, 0.0, 0.0])
+            self.W[b] = 0.0
+            self.arm[b] = ti.Vector([0.0, 0.0, 0.0])
+
+    @ti.kernel
+    def _place_particles(self, last: ti.i32):
+        """x_i = c + R r0_i, v_i = v + w x (x_i - c); on the last sub-step the NaN/inf and
+        escape checks and max |v|^2 for the step guard."""
+        lo = ti.Vector(ti.static(self._escape_lo))
+        hi = ti.Vector(ti.static(self._escape_hi))
+        for t in range(self.n_members[None]):
+            i = self.members[t]
+            b = self.P.model.body[i]
+            c = self.com[b]
+            x = c + self.R[b] @ self.P.model.r0[i]
+            v = self.vel[b] + self.w[b].cross(x - c)
+            self.P.state.x[i] = x
+            self.P.state.v[i] = v
+            if last:
+                bad = 0
+                out = 0
+                for d in ti.static(range(3)):
+                    if (ti.bit_cast(x[d], ti.i32) & 0x7F800000) == 0x7F800000:
+                        bad = 1
+                    if x[d] < lo[d] or x[d] > hi[d]:
+                        out = 1
+                if bad:
+                    self.guard.count(BAD_RIGID)
+                elif out:
+                    self.guard.count(ESCAPED_RIGID)
+                self.guard.max_bits(V2_RIGID, v.dot(v))
+
+    def advance(self, n: int, dt: float, stamp: int) -> None:
+        """Exposed faces of the solid particles near ice; the fluid force per body; then
+        ``prm.substeps(dt)`` sub-steps of contacts, body integration and rigid placement."""
+        self._mark_near(n, stamp)
+        self._exposed_faces()
+        self._begin_step()
+        self._sum_fluid(n)
+        k = self.prm.substeps(dt)
+        h = dt / k
+        for s in range(k):
+            self._sum_contacts(h)
+            self._integrate_bodies(h)
+            self._place_particles(int(s == k - 1))
+        self.last_dt = dt
+
+    def contact_forces(self):
+        """Mean contact force on each live body over the last fluid step (N), numpy (B, 3),
+        in the order of ``bodies()``."""
+        import numpy as np
+
+        J = self.impulse.to_numpy()[self.mass.to_numpy() > 0]
+        return J / self.last_dt if self.last_dt > 0 else np.zeros_like(J)
