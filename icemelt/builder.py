@@ -30,6 +30,7 @@ import numpy as np
 from icemelt import runtime
 from icemelt.geometry.lattice import Lattice, block_indices, make_lattice, wall_indices
 from icemelt.materials import MaterialTable
+from icemelt.neighbors import neighbor_capacity
 from icemelt.rigid.contact import RigidParams, damping_ratio, default_stiffness
 from icemelt.sph.kernels import lattice_kernel_sum
 from icemelt.sph.wcsph import SPHParams
@@ -149,7 +150,7 @@ class ModelBuilder:
                + 2 * wall_layers * scene.spacing)
         cells = int(np.prod(np.ceil(ext / (h / CELLS_PER_H)) + 2))
         # device fields, plus the host-side set-up arrays (about 100 bytes per particle)
-        need = memory_estimate_bytes(n, cells) + 100 * n
+        need = memory_estimate_bytes(n, cells, neighbor_capacity(h / scene.spacing)) + 100 * n
         have = available_memory_bytes()
         if have and need > 0.9 * have:
             raise SceneError(str(self.loaded.path), "spacing",
@@ -183,7 +184,8 @@ class ModelBuilder:
             box_hi=tuple(float(c) for c in lat.inner_hi), air_theta=float(scene.air.theta),
             buoyancy_sigma=float(scene.air.buoyancy_sigma),
             buoyancy_t_max=float(scene.air.buoyancy_t_max),
-            gather_static=thermal.enabled or rigid_on(scene), rigid=rigid_on(scene))
+            gather_static=thermal.enabled or rigid_on(scene), rigid=rigid_on(scene),
+            air_force_scale=1.0 / float(scene.air.mass_scale))
         rigid = rigid_params(scene, mats.rest_density[KIND_ICE] * s ** 3, params.box_lo,
                              params.box_hi) if rigid_on(scene) else None
         pad = wall_layers * s
@@ -199,7 +201,8 @@ class ModelBuilder:
                              rigid=rigid)
         return Model(built=built, params=params, materials=mats, thermal=thermal,
                      wall_layers=wall_layers, dt0=limits.dt, alpha_heat=alpha_heat,
-                     memory_bytes=memory_estimate_bytes(built.n, cells), grid_cells=cells,
+                     memory_bytes=memory_estimate_bytes(built.n, cells, neighbor_capacity(h / s)),
+                     grid_cells=cells,
                      rigid=rigid, object_meshes=tuple(self.meshes))
 
 
@@ -331,27 +334,55 @@ def _rest_density(scene, kind: int) -> float:
     return float(getattr(scene.materials, KIND_NAMES[kind]).density)
 
 
-def memory_estimate_bytes(n_particles: int, n_cells: int) -> int:
-    """Device memory of a simulation of ``n_particles`` on a grid of ``n_cells`` (bytes)."""
-    return int(n_particles * BYTES_PER_PARTICLE + n_cells * 12 + (1 << 20))
+def memory_estimate_bytes(n_particles: int, n_cells: int, max_neighbors: int = 64) -> int:
+    """Device memory of a simulation of ``n_particles`` on a grid of ``n_cells`` with
+    neighbour lists of ``max_neighbors`` entries (bytes)."""
+    lists = 4 * (int(max_neighbors) - 64) * n_particles  # BYTES_PER_PARTICLE has 64
+    return int(n_particles * BYTES_PER_PARTICLE + lists + n_cells * 12 + (1 << 20))
+
+
+#: Sound speed over the fastest speed of each source (Monaghan 1994): density varies by
+#: about (v / c0)^2, 1% for columns of water and the air's flow; melt water and falling
+#: ice arrive as drops and thin films or as a body, which compress only themselves and
+#: only for a moment, and 4% there is allowed.
+MACH_FLOW = 0.1
+MACH_DROP = 0.2
 
 
 def sound_speed_default(scene, built: BuiltScene) -> float:
-    """10 sqrt(2 |g| H) with H the height of the highest fluid (water, or air when the
-    scene has air) above the floor (m/s), and at least ten times the fastest initial
-    speed (Monaghan 1994)."""
+    """c0 (m/s) from what can move fast (docs/model.md, "Pressure"): the largest of
+    sqrt(2 |g| H) / MACH_FLOW for the highest water H above the floor (a column
+    collapsing), sqrt(2 |g| H_ice) / MACH_DROP for the highest ice (melt water and
+    bodies falling from its top), with air the emitters' push speeds and the buoyant
+    speed sqrt(|g| H_dom rho_ratio) over MACH_FLOW (H_dom the domain height, rho_ratio
+    the largest eq. (5) density contrast of the temperatures the scene starts from and
+    drives to), and the fastest initial speed over MACH_FLOW. The air column's own height
+    does not count: still air only compresses by |g| H / c0^2, small against the
+    thermal contrasts that drive it."""
     g = float(np.linalg.norm(scene.gravity))
     p = built.particles
-    water = (p.kind == KIND_WATER) | (p.kind == KIND_AIR)
+    speeds = [float(np.max(np.linalg.norm(p.v, axis=1))) / MACH_FLOW if p.n else 0.0]
     if g > 0:
         gdir = -np.asarray(scene.gravity, np.float64) / g
-        floor = min(float(np.dot(c, gdir)) for c in _corners(scene))
-        height = (float(np.max(p.x[water] @ gdir)) - floor + lattice_half(built)) if water.any() else 0.0
-        c = 10.0 * math.sqrt(2.0 * g * max(height, built.lattice.spacing))
-    else:
-        c = 1.0
-    vmax = float(np.max(np.linalg.norm(p.v, axis=1))) if p.n else 0.0
-    return max(c, 10.0 * vmax, 1.0)
+        heights = [float(np.dot(c, gdir)) for c in _corners(scene)]
+        floor = min(heights)
+        for kind, mach in ((KIND_WATER, MACH_FLOW), (KIND_ICE, MACH_DROP)):
+            sel = p.kind == kind
+            if sel.any():
+                height = float(np.max(p.x[sel] @ gdir)) - floor + lattice_half(built)
+                speeds.append(math.sqrt(2.0 * g * max(height, built.lattice.spacing)) / mach)
+        if scene.air.enabled and scene.air.theta > 0:
+            temps = [float(t) for t in p.T[p.kind != KIND_SOLID]] if p.n else []
+            temps += [float(e.temperature) for e in scene.emitters if e.temperature is not None]
+            if scene.domain.wall_temperature is not None:
+                temps.append(float(scene.domain.wall_temperature))
+            if temps:
+                lo_t, hi_t = min(temps), max(temps)
+                contrast = scene.air.theta * (hi_t - lo_t) / (1.0 + scene.air.theta * lo_t)
+                speeds.append(math.sqrt(g * (max(heights) - floor) * contrast) / MACH_FLOW)
+    if scene.air.enabled:
+        speeds += [float(np.linalg.norm(e.velocity)) / MACH_FLOW for e in scene.emitters]
+    return max(max(speeds), 1.0)
 
 
 def lattice_half(built: BuiltScene) -> float:

@@ -26,6 +26,23 @@ import taichi as ti
 _SCAN_BLOCK = 1024
 
 
+def lattice_neighbor_count(ratio: float) -> int:
+    """Points of the unit cubic lattice closer than ``ratio`` to one of them (itself
+    included): a particle's neighbours at rest for h = ratio x spacing."""
+    n = int(math.ceil(ratio))
+    g = np.arange(-n, n + 1)
+    r2 = g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2
+    return int((r2 < ratio * ratio - 1e-9).sum())
+
+
+def neighbor_capacity(ratio: float, at_two: int = 64) -> int:
+    """Neighbour-list length for h = ratio x spacing: the lattice neighbours at rest
+    times the margin a list of ``at_two`` entries has at ratio 2 (for compressed and
+    disordered neighbourhoods), in multiples of 8, and never below ``at_two``."""
+    margin = at_two / lattice_neighbor_count(2.0)
+    return max(int(at_two), 8 * int(math.ceil(margin * lattice_neighbor_count(ratio) / 8.0)))
+
+
 @ti.data_oriented
 class NeighborGrid:
     """Dense cell grid over the box [lo, hi] padded by one cell on every side.

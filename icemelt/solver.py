@@ -33,7 +33,7 @@ from icemelt.builder import CELLS_PER_H, Model, ModelBuilder, build_model
 from icemelt.emitters import Emitters
 from icemelt.guard import SimulationBlowUp, StepGuard
 from icemelt.materials import MaterialFields
-from icemelt.neighbors import NeighborGrid
+from icemelt.neighbors import NeighborGrid, neighbor_capacity
 from icemelt.rigid.bodies import RigidBodies
 from icemelt.sph.wcsph import WCSPH
 from icemelt.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_WATER, Particles
@@ -43,15 +43,17 @@ from icemelt.timing import StageTimers
 
 log = logging.getLogger(__name__)
 
-#: Length of a particle's neighbour list; about 33 at rest with h = 2 spacings.
+#: Length of a particle's neighbour list at h = 2 spacings (about 33 at rest); larger
+#: smoothing ratios get longer lists (:func:`icemelt.neighbors.neighbor_capacity`).
 MAX_NEIGHBORS = 64
+
 
 #: Older names, kept for callers of the first versions.
 Plan = Model
 plan = build_model
 
 __all__ = ["MAX_NEIGHBORS", "Model", "ModelBuilder", "Off", "Simulation", "SimulationBlowUp",
-           "Stage", "StepLimits", "build_model", "plan"]
+           "Stage", "StepLimits", "build_model", "neighbor_capacity", "plan"]
 
 
 class Stage:
@@ -98,8 +100,9 @@ class Simulation:
         self.n = self.built.n
         self.particles = Particles(self.built.particles)
         pad = self.wall_layers * s
+        self.max_neighbors = neighbor_capacity(self.params.h / s, MAX_NEIGHBORS)
         self.grid = NeighborGrid(lat.origin - pad, lat.inner_hi + pad, self.params.h, self.n,
-                                 cells_per_h=CELLS_PER_H, max_neighbors=MAX_NEIGHBORS)
+                                 cells_per_h=CELLS_PER_H, max_neighbors=self.max_neighbors)
         self.materials = MaterialFields(model.materials)
         self.guard = StepGuard()
         self.timers = T = StageTimers(sync=ti.sync if profile else None)
@@ -194,7 +197,7 @@ class Simulation:
             n += 1
         self.time = t_end
         self.frame += 1
-        self.guard.check_overflow(int(self.grid.overflow[None]), MAX_NEIGHBORS, self.frame)
+        self.guard.check_overflow(int(self.grid.overflow[None]), self.max_neighbors, self.frame)
         return n
 
     # -- checkpoints -------------------------------------------------------------------

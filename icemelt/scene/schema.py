@@ -56,7 +56,7 @@ class SPH(Strict):
     """Weakly compressible SPH settings (paper eq. 2-4; kernels in docs/model.md)."""
 
     smoothing_ratio: Annotated[StrictFloat, Field(ge=1.5, le=3.0)] = Field(2.0, description="kernel support radius h over particle spacing (-); 2.0 gives about 33 neighbours")
-    sound_speed: Optional[PositiveFloat] = Field(None, description="numerical speed of sound (m/s); default 10*sqrt(2 g H) with H the height of the highest fluid (water, or air when enabled) above the floor, so density stays within about 1% of rest")
+    sound_speed: Optional[PositiveFloat] = Field(None, description="numerical speed of sound (m/s); default from what can move fast: 10*sqrt(2 g H) for the highest water H above the floor, 5*sqrt(2 g H) for the highest ice (melt water falling from it), 10 times the emitters' push speeds, the buoyant speed of the air and the fastest initial speed (docs/model.md)")
     artificial_viscosity: Annotated[StrictFloat, Field(ge=0, le=1)] = Field(0.02, description="Monaghan artificial viscosity alpha (-) added to the physical viscosity for stability")
     clamp_negative_pressure: bool = Field(True, description="clip negative water pressure to zero at free surfaces (avoids tensile clumping); air is always clipped, eq. (4)")
     frozen: bool = Field(False, description="hold every particle still: only heat and phase change run (conduction studies)")
@@ -93,9 +93,20 @@ class Materials(Strict):
     """Materials by kind; each defaults to its physical value near 0 degC."""
 
     water: Material = Field(default_factory=_water, description="liquid water")
-    ice: Material = Field(default_factory=_ice, description="ice Ih")
+    ice: Material = Field(default_factory=_ice, description="ice Ih (a boundary of the fluid: viscosity must stay 0)")
     air: Material = Field(default_factory=_air, description="air at 1 atm")
-    solid: Material = Field(default_factory=_solid, description="static solids (supports, walls)")
+    solid: Material = Field(default_factory=_solid, description="static solids (supports, walls; a boundary of the fluid: viscosity must stay 0)")
+
+    @model_validator(mode="after")
+    def _boundary_viscosity(self):
+        # ice and solids are boundaries of the fluid: at them the fluid's own viscosity
+        # acts (no slip), so a viscosity given for them would be silently ignored
+        for name in ("ice", "solid"):
+            if getattr(self, name).viscosity != 0.0:
+                raise ValueError(
+                    f"{name}.viscosity is not used: {name} is a boundary of the fluid, where "
+                    f"the fluid's own viscosity acts (no slip); leave it out")
+        return self
 
 
 class Box(Strict):

@@ -32,8 +32,9 @@ class Air(Strict):
     temperature: Temperature = Field(20.0, description="ambient temperature of the air fill (degC)")
     mass_scale: Annotated[StrictFloat, Field(ge=1.0, le=1000.0)] = Field(
         100.0, description="air particles are this many times heavier than air in the momentum "
-        "equation, shrinking the water/air density ratio (the paper's heavier air; thermal mass "
-        "stays physical) (-)")
+        "equation, shrinking the water/air density ratio for the air's own motion (the paper's "
+        "heavier air); water and ice feel the air's pressure and drag at its physical density, "
+        "and the thermal mass stays physical (-)")
     theta: Annotated[StrictFloat, Field(ge=0.0, le=1.0)] = Field(
         1.0 / 273.15, description="eq. (5): rest density rho0 / (1 + T theta) (1/degC); 1/273.15 "
         "is the ideal gas at constant pressure, 0 switches the model off")

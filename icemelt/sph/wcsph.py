@@ -22,6 +22,15 @@ vanishes and sum_j V_j p_j grad W_ij is the SPH estimate of grad p, so the print
 form yields grad p / 2: a hydrostatic column then settles at twice rho g H. We use
 the pair sum without the 1/2, f_i = -sum_j V_i V_j (p_i + p_j) grad W_ij, which is
 the consistent estimate and stays antisymmetric in i, j (momentum conserving).
+
+Heavy air (``air.mass_scale``, the paper's heavier air particles): air's pressure and
+artificial viscosity are mass_scale times their physical values, which is what keeps
+air from being crushed under water. Water and ice must not feel that: the pair forces
+of air particles on water and on ice are multiplied by ``air_force_scale`` =
+1 / mass_scale, the pressure and drag of air at its physical density, while air feels
+the full pair force, as its own equation is scaled. Counted with the air's physical
+mass (m / mass_scale), momentum is still exchanged pairwise and conserved: the water or
+ice particle gains F / mass_scale, the air particle loses F of its scaled momentum.
 """
 from dataclasses import dataclass
 from typing import Tuple
@@ -36,7 +45,8 @@ from icemelt.state import KIND_AIR, KIND_ICE, KIND_SOLID, KIND_WATER
 from icemelt.sph.air import air_rest_density, buoyancy_acceleration
 
 WallAcc = ti.types.struct(w=ti.f32, pw=ti.f32, rw=ti.math.vec3)
-ForceAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, p=ti.f32, vol=ti.f32, mu=ti.f32)
+ForceAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, p=ti.f32, vol=ti.f32, mu=ti.f32,
+                          s_air=ti.f32)
 
 
 @dataclass(frozen=True)
@@ -56,6 +66,7 @@ class SPHParams:
     buoyancy_t_max: float = 200.0        # eq. (6) (degC)
     gather_static: bool = False          # lists for ice/solid objects too (heat, rigid need them)
     rigid: bool = False                  # ice moves as rigid bodies (icemelt.rigid)
+    air_force_scale: float = 1.0         # 1 / air.mass_scale: air's pair force on water, ice
 
     @property
     def stiffness(self) -> float:
@@ -117,6 +128,8 @@ class WCSPH:
                     if ti.static(not self.prm.rigid) or kind_j == KIND_SOLID:
                         v_j = ti.Vector([0.0, 0.0, 0.0])
                 grad = kappa * cubic_grad(r_vec, r, h)
+                if kind_j == KIND_AIR:
+                    grad *= acc.s_air   # heavy air on water (module docstring)
                 # eq. (2) without its 1/2, times V_i for a force (N); see module docstring
                 acc.f += -(acc.p + p_j) * acc.vol * vol_j * grad
                 acc.f += pair_mean_viscous_force(acc.mu, mu_j, acc.vol, vol_j, acc.v - v_j,
@@ -132,6 +145,8 @@ class WCSPH:
                 vol_j = P.vol[j]
                 mu_j = self.mat.mu[kind_j]
                 grad = kappa * cubic_grad(r_vec, r, h)
+                if kind_j == KIND_AIR:
+                    grad *= acc.s_air   # heavy air on ice (module docstring)
                 acc.f += -(acc.p + P.p[j]) * acc.vol * vol_j * grad
                 acc.f += pair_mean_viscous_force(mu_j, mu_j, acc.vol, vol_j,
                                                  acc.v - P.state.v[j], r_vec, r2, grad, h)
@@ -216,8 +231,12 @@ class WCSPH:
             kind = self.P.model.kind[i]
             a = ti.Vector([0.0, 0.0, 0.0])
             if self._moves(kind):
+                s_air = ti.static(self.prm.air_force_scale)
+                if kind == KIND_AIR:
+                    s_air = 1.0
                 acc = ForceAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=self.P.state.v[i],
-                               p=self.P.p[i], vol=self.P.vol[i], mu=self.mat.mu[kind])
+                               p=self.P.p[i], vol=self.P.vol[i], mu=self.mat.mu[kind],
+                               s_air=s_air)
                 self.grid.for_each_neighbor(i, self.P.state.x, self._force_task, acc)
                 a = acc.f / self.P.model.m[i] + g
                 if ti.static(self.prm.buoyancy_sigma > 0.0):
@@ -228,7 +247,8 @@ class WCSPH:
             elif ti.static(self.prm.rigid):
                 if kind == KIND_ICE and self.P.model.body[i] >= 0:
                     acc = ForceAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=self.P.state.v[i],
-                                   p=self.P.p[i], vol=self.P.vol[i], mu=0.0)
+                                   p=self.P.p[i], vol=self.P.vol[i], mu=0.0,
+                                   s_air=ti.static(self.prm.air_force_scale))
                     self.grid.for_each_neighbor(i, self.P.state.x, self._ice_force_task, acc)
                     a = acc.f / self.P.model.m[i] + g
             self.P.a[i] = a
