@@ -231,9 +231,9 @@ class WCSPH:
             kind = self.P.model.kind[i]
             a = ti.Vector([0.0, 0.0, 0.0])
             if self._moves(kind):
-                s_air = ti.static(self.prm.air_force_scale)
-                if kind == KIND_AIR:
-                    s_air = 1.0
+                s_air = 1.0
+                if kind != KIND_AIR:
+                    s_air = ti.static(self.prm.air_force_scale)
                 acc = ForceAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=self.P.state.v[i],
                                p=self.P.p[i], vol=self.P.vol[i], mu=self.mat.mu[kind],
                                s_air=s_air)
