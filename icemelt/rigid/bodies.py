@@ -17,7 +17,9 @@ Per body:
 
   mass   f32 (kg)          sum_i m_i
   com    vec3 (m)          centre of mass c
-  q      vec4              orientation (w, x, y, z); identity when the body is (re)built
+  q      vec4              orientation (w, x, y, z); identity at the start, kept when
+                           the body is rebuilt (a new piece takes its parent's), so
+                           the body frame is the lattice of its particles
   lin    vec3 (kg m/s)     linear momentum P
   ang    vec3 (kg m^2/s)   angular momentum L about c
   I0_inv mat3 (1/(kg m^2)) inverse body-frame inertia,
@@ -38,14 +40,18 @@ melts away or a split leaves every piece with exactly the momentum it carried.
 """
 import logging
 
+import numpy as np
 import taichi as ti
 
 from icemelt.rigid.contact import RigidParams, face_bit
+from icemelt.rigid.integrate import angular_velocity, quat_to_matrix
 from icemelt.rigid.pieces import DETACHED, LIVE_BODIES, N_PIECES, NEXT_ID, Pieces
 from icemelt.rigid.substeps import BodyMotion
 from icemelt.state import KIND_ICE, KIND_SOLID
 
 log = logging.getLogger(__name__)
+
+MarkAcc = ti.types.struct(stamp=ti.i32, occupied=ti.i32, b=ti.i32, r0=ti.math.vec3)
 
 
 @ti.data_oriented
@@ -68,6 +74,7 @@ class RigidBodies(BodyMotion):
         self.mass = ti.field(ti.f32, cap)
         self.com = ti.Vector.field(3, ti.f32, cap)
         self.q = ti.Vector.field(4, ti.f32, cap)
+        self.q.from_numpy(np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (cap, 1)))
         self.lin = ti.Vector.field(3, ti.f32, cap)
         self.ang = ti.Vector.field(3, ti.f32, cap)
         self.I0_inv = ti.Matrix.field(3, 3, ti.f32, cap)
@@ -86,6 +93,7 @@ class RigidBodies(BodyMotion):
         self.near = ti.field(ti.i32, n)      # listed solid particles
         self.n_near = ti.field(ti.i32, ())
         self.exposed = ti.field(ti.i32, n)  # 6-bit mask, valid for listed particles
+        self.ice_exposed = ti.field(ti.i32, n)  # the same in the body frame, body particles
         # an ice particle more than a spacing beyond a wall's inner face has escaped
         self._escape_lo = tuple(float(c) - params.diameter for c in params.box_lo)
         self._escape_hi = tuple(float(c) + params.diameter for c in params.box_hi)
@@ -101,10 +109,12 @@ class RigidBodies(BodyMotion):
         orphan = self.orphan
 
         @ti.func
-        def mark_task(i, j, r_vec, r2, stamp: ti.template()):
+        def mark_task(i, j, r_vec, r2, acc: ti.template()):
             if r2 < reach2 and P.model.kind[j] == KIND_SOLID:
-                if ti.atomic_max(self.stamp[j], stamp) < stamp:
+                if ti.atomic_max(self.stamp[j], acc.stamp) < acc.stamp:
                     self.near[ti.atomic_add(self.n_near[None], 1)] = j
+            elif r2 > 0.0 and P.model.body[j] == acc.b and P.model.kind[j] == KIND_ICE:
+                acc.occupied |= face_bit(acc.r0 - P.model.r0[j], d)   # in the body frame
 
         @ti.func
         def faces_task(i, j, r_vec, r2, acc: ti.template()):
@@ -194,22 +204,35 @@ class RigidBodies(BodyMotion):
             if b >= 0 and self._rebuilding(force):
                 m = self.P.model.m[i]
                 r = self.P.state.x[i] - self.com[b]
-                self.P.model.r0[i] = r
+                # the body keeps its orientation (a new piece its parent's), so the body
+                # frame stays the lattice of its particles (their faces, substeps.py)
+                r0 = quat_to_matrix(self.q[b]).transpose() @ r
+                self.P.model.r0[i] = r0
                 self.ang[b] += m * r.cross(self.P.state.v[i])
-                self._inertia[b] += m * ((r.dot(r) + s2) * eye - r.outer_product(r))
+                self._inertia[b] += m * ((r0.dot(r0) + s2) * eye - r0.outer_product(r0))
 
     @ti.kernel
     def _finish_bodies(self, force: ti.i32):
-        eye = ti.Matrix.identity(ti.f32, 3)
         for b in range(self.capacity):
             if self.mass[b] > 0.0:
                 ti.atomic_add(self.counter[LIVE_BODIES], 1)
                 if self._rebuilding(force):
-                    self.q[b] = ti.Vector([1.0, 0.0, 0.0, 0.0])
-                    self.R[b] = eye
+                    self.R[b] = quat_to_matrix(self.q[b])
                     self.I0_inv[b] = self._inertia[b].inverse()
                     self.vel[b] = self.lin[b] / self.mass[b]
-                    self.w[b] = self.I0_inv[b] @ self.ang[b]
+                    self.w[b] = angular_velocity(self.R[b], self.I0_inv[b], self.ang[b])
+
+    @ti.kernel
+    def _inherit_orientation(self, n: ti.i32):
+        """A piece that takes a new index starts with its parent body's orientation;
+        refrozen ice (the orphan slot) with the lattice's."""
+        self.q[ti.static(self.orphan)] = ti.Vector([1.0, 0.0, 0.0, 0.0])
+        for i in range(n):
+            label = self.pieces.label[i]
+            if label >= 0:
+                new = self.pieces.new_id[label]
+                if new != self.P.model.body[i]:
+                    self.q[new] = self.q[self.P.model.body[i]]
 
     def _rebuild(self, n: int, force: bool) -> None:
         """Mass, centre, inertia and momenta of every body from its particles, when
@@ -249,6 +272,7 @@ class RigidBodies(BodyMotion):
             if not self._built or pieces != live or detached:
                 if self._built and pieces != live:
                     log.info("rigid: %d bodies became %d", live, pieces)
+                self._inherit_orientation(n)
                 self.pieces.relabel(n)
                 self.next_id = int(c[NEXT_ID])
                 force = True
@@ -263,11 +287,16 @@ class RigidBodies(BodyMotion):
     # -- one step ---------------------------------------------------------------------------
     @ti.kernel
     def _mark_near(self, n: ti.i32, stamp: ti.i32):
-        """List the solid particles within reach of a body particle."""
+        """List the solid particles within reach of a body particle; the exposed faces
+        of every body particle in its body's frame (faces without a particle of the
+        same body beside them)."""
         self.n_near[None] = 0
         for i in range(n):
-            if self.P.model.body[i] >= 0:
-                self.grid.for_each_neighbor(i, self.P.state.x, self._mark_task, stamp)
+            b = self.P.model.body[i]
+            if b >= 0:
+                acc = MarkAcc(stamp=stamp, occupied=0, b=b, r0=self.P.model.r0[i])
+                self.grid.for_each_neighbor(i, self.P.state.x, self._mark_task, acc)
+                self.ice_exposed[i] = ~acc.occupied & 63
 
     @ti.kernel
     def _exposed_faces(self):
@@ -296,6 +325,4 @@ class RigidBodies(BodyMotion):
     def ids(self):
         """Indices of the bodies that still have particles, in the order of :meth:`bodies`
         (a body keeps its index for life; see the module docstring)."""
-        import numpy as np
-
         return np.flatnonzero(self.mass.to_numpy() > 0)

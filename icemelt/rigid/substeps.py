@@ -10,6 +10,13 @@ rigidly after each. The neighbour lists of the fluid step serve every sub-step: 
 moves less than a fraction of a spacing within one step (the CFL limit includes the
 rigid speeds), well inside the list radius.
 
+Between bodies the contact is the face contact of :mod:`icemelt.rigid.contact` in the
+frame of one of the two bodies (the one of the higher index): a body's particles stay on
+its own lattice, so each is a cube of edge d there, with the faces that have no particle
+of its body beside them exposed (found every step from the body-frame offsets). Spheres
+would make the same egg crate between two bodies as against a floor: a cube on a cube
+sinks into the hollows between the particles below and catches there.
+
 Contacts see the body's effective mass at the contact patch (:mod:`icemelt.rigid.contact`):
 every sub-step sums, per body, the contact weights W and the moment arms
 sum w (r x n), and the next sub-step turns them into the body's inverse mass per unit
@@ -88,22 +95,42 @@ class BodyMotion:
                         acc.f += f   # the patch counts every overlapping contact, so
                         acc.w += w   # a clipped one (f_n = 0) keeps its dashpot damped
                         acc.arm += w * acc.r.cross(n_j)
-            elif r2 > 0.0 and r2 < d * d and kind_j == KIND_ICE and b_j != acc.b:
+            elif r2 < reach2 and kind_j == KIND_ICE and b_j >= 0 and b_j != acc.b:
+                # another body: the faces of the particle of the higher body index, in
+                # that body's frame; both particles of the pair evaluate the same
+                # expression, so the forces are equal and opposite
+                v_j = P.state.v[j]
+                u_j = v_j + acc.dt * self.F_ext[b_j] / self.mass[b_j]
+                r_j = P.state.x[j] - self.com[b_j]
+                sign = 1.0
+                R = self.R[b_j]
+                mask = self.ice_exposed[j]
+                if acc.b > b_j:
+                    sign = -1.0
+                    R = self.R[acc.b]
+                    mask = self.ice_exposed[i]
+                Rt = R.transpose()
+                r_loc = Rt @ (sign * r_vec)
+                n_loc = face_normal(r_loc, mask)
+                w = face_weight(r_loc, n_loc, d)
+                if w > 0.0:
+                    n = sign * (R @ n_loc)     # unit normal of the force on i
+                    inv, damped = share(acc.b, acc.inv, acc.r, n)
+                    inv_j, damped_j = share(b_j, self.inv_share[b_j], r_j, -n)
+                    f_loc = face_contact_force(r_loc, n_loc, Rt @ (sign * (acc.v - v_j)),
+                                               Rt @ (sign * (acc.u - u_j)), 1.0 / (inv + inv_j),
+                                               acc.dt, d, k, zeta * damped * damped_j,
+                                               ti.static(self.prm.mu_ice))
+                    acc.f += sign * (R @ f_loc)
+                    acc.w += w
+                    acc.arm += w * acc.r.cross(n)
+            elif r2 > 0.0 and r2 < d * d and kind_j == KIND_ICE and b_j < 0:
+                # ice outside bodies (refrozen, not yet a body) is still: sphere contact
                 r = ti.sqrt(r2)
                 n = r_vec / r
                 inv, damped = share(acc.b, acc.inv, acc.r, n)
-                v_j = ti.Vector([0.0, 0.0, 0.0])
-                u_j = ti.Vector([0.0, 0.0, 0.0])
-                if b_j >= 0:   # another body; ice outside bodies (refrozen, not yet a
-                    # body) is still
-                    v_j = P.state.v[j]
-                    u_j = v_j + acc.dt * self.F_ext[b_j] / self.mass[b_j]
-                    inv_j, damped_j = share(b_j, self.inv_share[b_j], P.state.x[j] - self.com[b_j], -n)
-                    inv += inv_j
-                    damped *= damped_j
-                f = contact_force(r_vec, r, acc.v - v_j, acc.u - u_j, 1.0 / inv, acc.dt, d, k,
-                                  zeta * damped, ti.static(self.prm.mu_ice))
-                acc.f += f
+                acc.f += contact_force(r_vec, r, acc.v, acc.u, 1.0 / inv, acc.dt, d, k,
+                                       zeta * damped, ti.static(self.prm.mu_ice))
                 acc.w += 1.0
                 acc.arm += acc.r.cross(n)
 
