@@ -51,7 +51,7 @@ from icemelt.state import KIND_ICE, KIND_SOLID
 
 log = logging.getLogger(__name__)
 
-MarkAcc = ti.types.struct(stamp=ti.i32, occupied=ti.i32, b=ti.i32, r0=ti.math.vec3)
+MarkAcc = ti.types.struct(stamp=ti.i32, occupied=ti.i32, b=ti.i32, r0=ti.math.vec3, touch=ti.i32)
 
 
 @ti.data_oriented
@@ -110,11 +110,16 @@ class RigidBodies(BodyMotion):
 
         @ti.func
         def mark_task(i, j, r_vec, r2, acc: ti.template()):
-            if r2 < reach2 and P.model.kind[j] == KIND_SOLID:
-                if ti.atomic_max(self.stamp[j], acc.stamp) < acc.stamp:
+            kind_j = P.model.kind[j]
+            if kind_j == KIND_SOLID:
+                acc.touch = 1
+                if r2 < reach2 and ti.atomic_max(self.stamp[j], acc.stamp) < acc.stamp:
                     self.near[ti.atomic_add(self.n_near[None], 1)] = j
-            elif r2 > 0.0 and P.model.body[j] == acc.b and P.model.kind[j] == KIND_ICE:
-                acc.occupied |= face_bit(acc.r0 - P.model.r0[j], d)   # in the body frame
+            elif kind_j == KIND_ICE:
+                if P.model.body[j] != acc.b:
+                    acc.touch = 1
+                elif r2 > 0.0:
+                    acc.occupied |= face_bit(acc.r0 - P.model.r0[j], d)   # in the body frame
 
         @ti.func
         def faces_task(i, j, r_vec, r2, acc: ti.template()):
@@ -215,7 +220,7 @@ class RigidBodies(BodyMotion):
     def _finish_bodies(self, force: ti.i32):
         for b in range(self.capacity):
             if self.mass[b] > 0.0:
-                ti.atomic_add(self.counter[LIVE_BODIES], 1)
+                self.live[ti.atomic_add(self.counter[LIVE_BODIES], 1)] = b
                 if self._rebuilding(force):
                     self.R[b] = quat_to_matrix(self.q[b])
                     self.I0_inv[b] = self._inertia[b].inverse()
@@ -289,14 +294,19 @@ class RigidBodies(BodyMotion):
     def _mark_near(self, n: ti.i32, stamp: ti.i32):
         """List the solid particles within reach of a body particle; the exposed faces
         of every body particle in its body's frame (faces without a particle of the
-        same body beside them)."""
+        same body beside them); list the body particles with a solid or other ice in
+        their neighbour list (radius h, so they stay the only candidates for a contact
+        while the body moves within the step)."""
         self.n_near[None] = 0
+        self.n_touching[None] = 0
         for i in range(n):
             b = self.P.model.body[i]
             if b >= 0:
-                acc = MarkAcc(stamp=stamp, occupied=0, b=b, r0=self.P.model.r0[i])
+                acc = MarkAcc(stamp=stamp, occupied=0, b=b, r0=self.P.model.r0[i], touch=0)
                 self.grid.for_each_neighbor(i, self.P.state.x, self._mark_task, acc)
                 self.ice_exposed[i] = ~acc.occupied & 63
+                if acc.touch:
+                    self.touching[ti.atomic_add(self.n_touching[None], 1)] = i
 
     @ti.kernel
     def _exposed_faces(self):

@@ -24,7 +24,8 @@ contact weight, ``inv_share``. A body without contacts on the last sub-step meet
 first ones undamped for that one sub-step, each with the point effective mass.
 
 Each pass loops over the particles of bodies only, listed once per fluid step
-(``members``), or over the bodies.
+(``members``; the contact passes over ``touching``, those with a solid or the ice of
+another body in their neighbour list), or over the bodies.
 """
 import taichi as ti
 
@@ -32,6 +33,7 @@ from icemelt.guard import BAD_RIGID, ESCAPED_RIGID, V2_RIGID
 from icemelt.rigid.contact import (contact_force, face_contact_force, face_normal, face_weight,
                                    patch_inverse_mass, point_inverse_mass)
 from icemelt.rigid.integrate import advance_orientation, angular_velocity, quat_to_matrix
+from icemelt.rigid.pieces import LIVE_BODIES
 from icemelt.state import KIND_ICE, KIND_SOLID
 
 ContactAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, u=ti.math.vec3, r=ti.math.vec3,
@@ -47,7 +49,9 @@ class BodyMotion:
     fluid step; F, tau contact force and torque of the sub-step; impulse (N s) contact
     impulse of the last fluid step; Iw_inv world inverse inertia; W, arm the contact
     weights and moment arms summed over the sub-step; inv_share (1/kg) see the module
-    docstring. ``members`` (n) the particles of bodies, ``n_members`` their count.
+    docstring. ``live`` the indices of the bodies with particles (counter[LIVE_BODIES] of
+    them, listed by the rebuild pass every step). ``members`` (n) the particles of bodies, ``n_members`` their count;
+    ``touching``, ``n_touching`` the same for the contact candidates.
     """
 
     def _alloc_motion(self, cap: int, n: int):
@@ -58,8 +62,11 @@ class BodyMotion:
         self.W = ti.field(ti.f32, cap)
         self.arm = ti.Vector.field(3, ti.f32, cap)
         self.inv_share = ti.field(ti.f32, cap)
+        self.live = ti.field(ti.i32, cap)   # indices of the bodies with particles
         self.members = ti.field(ti.i32, n)
         self.n_members = ti.field(ti.i32, ())
+        self.touching = ti.field(ti.i32, n)   # contact candidates (bodies._mark_near)
+        self.n_touching = ti.field(ti.i32, ())
         self.last_dt = 0.0
 
     def _make_contact_task(self):
@@ -142,7 +149,8 @@ class BodyMotion:
         self.guard.stats[V2_RIGID] = 0
         self.guard.stats[BAD_RIGID] = 0
         self.guard.stats[ESCAPED_RIGID] = 0
-        for b in range(self.capacity):
+        for t in range(self.counter[LIVE_BODIES]):
+            b = self.live[t]
             self.F_ext[b] = ti.Vector([0.0, 0.0, 0.0])
             self.tau_ext[b] = ti.Vector([0.0, 0.0, 0.0])
             self.F[b] = ti.Vector([0.0, 0.0, 0.0])
@@ -166,8 +174,8 @@ class BodyMotion:
     @ti.kernel
     def _sum_contacts(self, dt: ti.f32):
         """Contact force and torque per body, contact weights and moment arms."""
-        for t in range(self.n_members[None]):
-            i = self.members[t]
+        for t in range(self.n_touching[None]):
+            i = self.touching[t]
             b = self.P.model.body[i]
             v = self.P.state.v[i]
             acc = ContactAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=v,
@@ -185,7 +193,8 @@ class BodyMotion:
     def _integrate_bodies(self, dt: ti.f32):
         """Symplectic Euler of P and L with the held fluid force and the sub-step's contact
         force (:mod:`icemelt.rigid.integrate`); the next sub-step's inv_share."""
-        for b in range(self.capacity):
+        for t in range(self.counter[LIVE_BODIES]):
+            b = self.live[t]
             if self.mass[b] > 0.0:
                 self.lin[b] += dt * (self.F_ext[b] + self.F[b])
                 self.ang[b] += dt * (self.tau_ext[b] + self.tau[b])
@@ -210,11 +219,17 @@ class BodyMotion:
     @ti.kernel
     def _place_particles(self, last: ti.i32):
         """x_i = c + R r0_i, v_i = v + w x (x_i - c); on the last sub-step the NaN/inf and
-        escape checks and max |v|^2 for the step guard."""
+        escape checks and max |v|^2 for the step guard. Before the last sub-step only the
+        contact candidates are placed: no other particle is read until then."""
         lo = ti.Vector(ti.static(self._escape_lo))
         hi = ti.Vector(ti.static(self._escape_hi))
-        for t in range(self.n_members[None]):
-            i = self.members[t]
+        count = self.n_touching[None]
+        if last:
+            count = self.n_members[None]
+        for t in range(count):
+            i = self.touching[t]
+            if last:
+                i = self.members[t]
             b = self.P.model.body[i]
             c = self.com[b]
             x = c + self.R[b] @ self.P.model.r0[i]
