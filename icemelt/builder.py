@@ -175,7 +175,7 @@ class ModelBuilder:
             enabled=bool(scene.heat.enabled), latent_heat=float(scene.heat.latent_heat),
             melting_point=float(scene.heat.melting_point),
             refreezing=bool(scene.heat.refreezing), time_scale=float(scene.heat.time_scale),
-            air_theta=float(scene.air.theta))
+            air_theta=float(scene.air.theta), rigid_ice=rigid_on(scene))
         params = SPHParams(
             spacing=s, h=h, kappa=1.0 / (s ** 3 * lattice_kernel_sum(s, h)), sound_speed=c0,
             gravity=tuple(float(g) for g in scene.gravity),

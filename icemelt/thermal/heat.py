@@ -28,6 +28,7 @@ class ThermalParams:
     refreezing: bool
     time_scale: float
     air_theta: float                                      # eq. (5) (1/degC)
+    rigid_ice: bool = False   # refrozen water keeps its velocity (it joins a rigid body)
 
 
 @ti.data_oriented
@@ -105,7 +106,7 @@ class HeatSolver:
                 new = next_kind(kind, h, L, self.prm.refreezing)
                 if new != kind:
                     self.P.model.kind[i] = new
-                    if new == KIND_ICE:
-                        self.P.state.v[i] = ti.Vector([0.0, 0.0, 0.0])
+                    if new == KIND_ICE and ti.static(not self.prm.rigid_ice):
+                        self.P.state.v[i] = ti.Vector([0.0, 0.0, 0.0])   # static ice
                 self.P.state.T[i] = temperature_of(new, h, self.mat.c[KIND_ICE], self.mat.c[KIND_WATER],
                                                    self.mat.c[new], L, tm, self.prm.refreezing)

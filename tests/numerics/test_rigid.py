@@ -64,26 +64,52 @@ def test_free_fall():
     assert abs(drop / (0.5 * G * 0.25) - 1.0) < 0.01
 
 
-def test_torque_free_spin_keeps_angular_momentum():
-    """Zero gravity, an asymmetric box spinning about a skew axis: L (measured from the
-    particles) stays within 1% over 1000 steps while the body turns."""
+def _euler_reference(I0, L, t_end):
+    """World angular velocity at t_end of a torque-free body with body-frame inertia I0
+    and angular momentum L (world, constant), starting at the identity: Euler's
+    equations as dR/dt = [w]x R, w = R I0^-1 R^T L, to rtol 1e-10 (scipy DOP853)."""
+    from scipy.integrate import solve_ivp
+
+    I0_inv = np.linalg.inv(I0)
+
+    def rhs(_, y):
+        R = y.reshape(3, 3)
+        w = R @ I0_inv @ R.T @ L
+        W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+        return (W @ R).ravel()
+
+    sol = solve_ivp(rhs, (0.0, t_end), np.eye(3).ravel(), method="DOP853", rtol=1e-10, atol=1e-12)
+    R = sol.y[:, -1].reshape(3, 3)
+    return R @ I0_inv @ R.T @ L
+
+
+def test_torque_free_spin_follows_euler_equations():
+    """Zero gravity, an asymmetric box (3 different principal moments) spinning about a
+    skew axis: after 0.3 s (3000 steps of 1e-4 s) its angular velocity matches a
+    high-accuracy integration of Euler's equations for the same inertia and angular
+    momentum, within 0.1% of |w| (measured 0.010%), while w itself has moved by 25% of
+    |w| from where it started (a body turning at constant w would fail)."""
     sim = _sim([_box([0.15, 0.1, 0.05], [0.2, 0.2, 0.2])], [0.4, 0.4, 0.4], gravity=(0, 0, 0))
     p, ice = _ice(sim)
-    c = p["x"][ice].mean(0)
+    m = p["m"][ice].astype(np.float64)
+    x = p["x"][ice].astype(np.float64)
+    c = (m[:, None] * x).sum(0) / m.sum()
+    r = x - c
     w0 = np.array([1.0, 2.0, 6.0])
     v = p["v"].copy()
-    v[ice] = np.cross(w0, p["x"][ice] - c)
+    v[ice] = np.cross(w0, r)
     sim.particles.state.v.from_numpy(v.astype(np.float32))
-    x0 = p["x"][ice].copy()
-    _, L0 = _momenta(sim, ice)
-    for _ in range(1000):
+    # the body's model (bodies.py): point masses plus 1e-3 s^2 isotropic
+    I0 = sum(mi * ((ri @ ri + 1e-3 * S * S) * np.eye(3) - np.outer(ri, ri)) for mi, ri in zip(m, r))
+    L = (m[:, None] * np.cross(r, np.cross(w0, r))).sum(0)
+    for _ in range(3000):
         sim.step(1e-4)
-    p, ice2 = _ice(sim)
-    _, L1 = _momenta(sim, ice2)
-    assert np.linalg.norm(L1 - L0) / np.linalg.norm(L0) < 0.01
+    w_sim = sim.rigid.w.to_numpy()[sim.rigid.ids()[0]].astype(np.float64)
+    w_ref = _euler_reference(I0, L, 0.3)
+    w_start = np.linalg.inv(I0) @ L
+    assert np.linalg.norm(w_ref - w_start) > 0.2 * np.linalg.norm(w_ref)
+    assert np.linalg.norm(w_sim - w_ref) < 1e-3 * np.linalg.norm(w_ref), (w_sim, w_ref)
     assert sim.diagnostics()["bodies"] == 1
-    # it did rotate: by about |w| t = 0.63 rad, so particles moved centimetres
-    assert np.abs(np.sort(p["x"][ice2], axis=0) - np.sort(x0, axis=0)).max() > 0.01
 
 
 def test_cube_comes_to_rest_on_floor():
@@ -175,8 +201,9 @@ def test_incline_stays_when_tan_below_mu():
 
 def test_melted_neck_splits_dumbbell_conserving_momentum():
     """Two cubes joined by a neck, moving and spinning in zero gravity; the neck is given
-    its latent heat, melts, and the body splits into two. Total momentum (bodies plus the
-    melted particles) is the same as before, to 1e-4 of it."""
+    its latent heat, melts, and the body splits into two. Total linear and angular
+    momentum (bodies plus the melted particles) are the same as before, to 1e-4 of each
+    (angular measured 2e-5)."""
     objects = [_box([0.1, 0.1, 0.1], [0.1, 0.2, 0.2]), _box([0.1, 0.1, 0.1], [0.3, 0.2, 0.2]),
                _box([0.1, 0.05, 0.05], [0.2, 0.2, 0.2])]
     sim = _sim([{**o, "name": "dumbbell"} for o in objects], [0.4, 0.4, 0.4],
@@ -202,9 +229,13 @@ def test_melted_neck_splits_dumbbell_conserving_momentum():
     assert (p["kind"] == KIND_WATER).sum() == neck.sum()
     m, com, lin, ang = sim.rigid.bodies()
     water = p["kind"] == KIND_WATER
-    Pw, _ = _momenta(sim, water)
+    Pw, Lw = _momenta(sim, water)
     P1 = lin.sum(0) + Pw
     assert np.linalg.norm(P1 - P0) < 1e-4 * np.linalg.norm(P0) + 1e-7
+    # angular momentum about the origin: each body's spin about its centre plus the
+    # orbital part of its centre, plus the melted particles'
+    L1 = (ang + np.cross(com, lin)).sum(0) + Lw
+    assert np.linalg.norm(L1 - L0) < 1e-4 * np.linalg.norm(L0), np.linalg.norm(L1 - L0) / np.linalg.norm(L0)
 
 
 def test_split_keeps_body_index_on_largest_piece():
@@ -288,3 +319,64 @@ def test_pieces_across_scan_blocks_get_ids_in_root_order():
     first = {b: int(np.flatnonzero(ice & (body == b))[0]) for b in ids[1:]}
     assert sorted(first, key=first.get) == [1, 2, 3]            # new ids in root order
     assert len(set(first.values())) == 3
+
+
+def _freeze(sim, mask):
+    """Take the latent heat out of the water in ``mask`` (h just below 0: it has given
+    it all up), so it freezes at the next step's phase change."""
+    h = sim.particles.state.h.to_numpy()
+    h[mask] = -100.0
+    sim.particles.state.h.from_numpy(h.astype(np.float32))
+
+
+def test_refrozen_drop_becomes_a_body_and_falls_with_g():
+    """A 3 x 3 x 3 water drop at rest in mid-air, its latent heat taken out: it freezes on
+    the next step, becomes a rigid body of its own and falls with g (a fit of its
+    height over 0.2 s gives g within 1%, measured 0.0x%). Before, refrozen water was
+    static ice hanging in the air."""
+    sc = {"domain": {"lo": [0, 0, 0], "hi": [0.2, 0.2, 0.6]}, "spacing": S,
+          "gravity": [0.0, 0.0, -G], "heat": {"enabled": True, "refreezing": True},
+          "rigid": {"enabled": True}, "objects": [],
+          "water_blocks": [{"lo": [0.0625, 0.0625, 0.45], "hi": [0.1375, 0.1375, 0.525],
+                            "temperature": 1.0}]}
+    sim = Simulation(scene_from_dict(sc))
+    p = sim.particles.to_numpy()
+    _freeze(sim, p["kind"] == KIND_WATER)
+    sim.step(1e-4)
+    d = sim.diagnostics()
+    assert d["bodies"] == 1 and d["counts"]["ice"] == 27 and d["counts"]["water"] == 0
+    t, z = [], []
+    while sim.time < 0.2:
+        sim.step()
+        t.append(sim.time)
+        z.append(sim.diagnostics()["body_positions"][0][2])
+    a = -2.0 * np.polyfit(t, z, 2)[0]
+    assert abs(a / G - 1.0) < 0.01, a
+
+
+def test_refrozen_water_joins_the_body_it_touches():
+    """Zero gravity: an ice cube moving at 0.2 m/s with a layer of water on one face at
+    rest. The water freezes and joins the cube's body (one body, every ice particle in
+    it), and the body carries the momentum of both: m_ice v0 / (m_ice + m_water) (a
+    perfectly inelastic merge), to 1%."""
+    sc = {"domain": {"lo": [0, 0, 0], "hi": [0.4, 0.3, 0.3]}, "spacing": S,
+          "gravity": [0.0, 0.0, 0.0], "heat": {"enabled": True, "refreezing": True},
+          "rigid": {"enabled": True},
+          "objects": [_box([0.1, 0.1, 0.1], [0.15, 0.15, 0.15], temperature=-1.0)],
+          "water_blocks": [{"lo": [0.2, 0.1, 0.1], "hi": [0.225, 0.2, 0.2], "temperature": 1.0}]}
+    sim = Simulation(scene_from_dict(sc))
+    p = sim.particles.to_numpy()
+    ice, water = p["kind"] == KIND_ICE, p["kind"] == KIND_WATER
+    v = p["v"].copy()
+    v[ice] = [0.2, 0.0, 0.0]
+    sim.particles.state.v.from_numpy(v.astype(np.float32))
+    m_ice, m_water = float(p["m"][ice].sum()), float(p["m"][water].sum())
+    _freeze(sim, water)
+    sim.step(1e-4)
+    d = sim.diagnostics()
+    assert d["bodies"] == 1 and d["counts"]["water"] == 0
+    body = sim.particles.model.body.to_numpy()
+    assert (body[sim.particles.model.kind.to_numpy() == KIND_ICE] == 0).all()
+    m, _, lin, _ = sim.rigid.bodies()
+    assert abs(m[0] / (m_ice + m_water) - 1.0) < 1e-5
+    assert abs(lin[0][0] / (m_ice * 0.2) - 1.0) < 0.01, lin[0][0] / (m_ice * 0.2)
