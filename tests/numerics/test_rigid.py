@@ -332,7 +332,7 @@ def _freeze(sim, mask):
 def test_refrozen_drop_becomes_a_body_and_falls_with_g():
     """A 3 x 3 x 3 water drop at rest in mid-air, its latent heat taken out: it freezes on
     the next step, becomes a rigid body of its own and falls with g (a fit of its
-    height over 0.2 s gives g within 1%, measured 0.0x%). Before, refrozen water was
+    height over 0.2 s gives g within 1%, measured 1e-5). Before, refrozen water was
     static ice hanging in the air."""
     sc = {"domain": {"lo": [0, 0, 0], "hi": [0.2, 0.2, 0.6]}, "spacing": S,
           "gravity": [0.0, 0.0, -G], "heat": {"enabled": True, "refreezing": True},

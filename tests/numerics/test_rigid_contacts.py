@@ -39,9 +39,9 @@ def _tilted(tan_angle):
 @pytest.mark.parametrize("e", [0.5, 0.1])
 def test_cube_rebounds_to_e_squared_of_its_drop(e):
     """A cube of 4 x 4 x 4 particles dropped from h = 2 spacings onto the floor: its centre
-    rebounds to e^2 h within 25% for e = 0.5 (measured 0.94 e^2 h) and below 0.05 h for
-    e = 0.1 (it does not leave the floor). One particle's mass in the dashpot gave the
-    body about half the damping (e = 0.1 bounced to 0.07 h)."""
+    rebounds to e^2 h within 25% for e = 0.5 and below 0.05 h for
+    e = 0.1 (it does not leave the floor; measured 0.99 e^2 h and no rebound). With one
+    particle's mass in the dashpot the body had a fraction of the damping it should."""
     h = 2 * S
     sim = _sim([_box([0.1, 0.1, 0.1], [0.15, 0.15, 0.05 + h])], [0.3, 0.3, 0.3],
                rigid={"restitution": e})
@@ -71,7 +71,7 @@ def _bottom_x(sim):
 def test_tall_block_held_by_friction_does_not_creep():
     """A block 20 layers high (6 x 4 footprint) on an incline with tan = 0.15 < mu = 0.3
     (tilted gravity over the flat floor): its bottom layer slides less than 0.05 spacing
-    in 1 s (measured 0.00x). (The centre rocks by about 0.1 spacing on the springs; a
+    in 1 s (measured 0.009). (The centre rocks by about 0.1 spacing on the springs; a
     footprint of 4 particles tips, its bottom particles' centres being 0.15 of the
     centre's height apart.) With one particle's mass in the friction cap the stopping
     force was 20 times too small for the body."""
@@ -104,7 +104,7 @@ def _stack(tan_angle, duration):
 
 def test_stacked_cubes_rest_below_ice_friction_angle():
     """tan = 0.05 < friction_ice = 0.1: the top cube stays on the lower one (relative
-    motion under 0.05 spacing in 0.5 s) and the lower one on the floor."""
+    motion under 0.05 spacing in 0.5 s; measured 0.005) and the lower one on the floor."""
     rel, lower, _ = _stack(0.05, 0.5)
     assert abs(rel) < 0.05 * S and abs(lower) < 0.05 * S, (rel / S, lower / S)
 
@@ -122,8 +122,9 @@ def test_top_cube_slides_off_past_ice_friction_angle():
 
 def test_cube_on_support_in_air_presses_with_its_weight():
     """An ice cube on a solid support in still air (air.mass_scale 100): the contact force
-    on it over a step is its weight within 1% (measured +0.x%; the physical buoyancy of
-    air is 0.14%). With the heavy air's pressure on the ice it was about 12% less."""
+    on it over 0.1 s is its weight within 1% (measured +0.26%: air's gauge pressure at its
+    physical density on the top face, about 0.2%, the support sealing the bottom). With
+    the heavy air's pressure on the ice that pressure alone was about 20% of the weight."""
     sc_objects = [_box([0.1, 0.1, 0.1], [0.15, 0.15, 0.15]),
                   _box([0.15, 0.15, 0.1], [0.15, 0.15, 0.05], kind="solid")]
     sim = _sim(sc_objects, [0.3, 0.3, 0.35], air={"enabled": True, "temperature": 0.0})
