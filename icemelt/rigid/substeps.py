@@ -50,8 +50,9 @@ class BodyMotion:
     impulse of the last fluid step; Iw_inv world inverse inertia; W, arm the contact
     weights and moment arms summed over the sub-step; inv_share (1/kg) see the module
     docstring. ``live`` the indices of the bodies with particles (counter[LIVE_BODIES] of
-    them, listed by the rebuild pass every step). ``members`` (n) the particles of bodies, ``n_members`` their count;
-    ``touching``, ``n_touching`` the same for the contact candidates.
+    them, listed by the rebuild pass every step). ``members`` (n) the particles of
+    bodies, ``n_members`` their count; ``touching``, ``n_touching`` the same for the
+    contact candidates.
     """
 
     def _alloc_motion(self, cap: int, n: int):
