@@ -206,7 +206,8 @@ class Simulation:
         groups, in their current order) and the clock. numpy arrays and Python scalars.
         Rigid bodies are rebuilt from their particles on loading (their particles carry
         the rigid velocities, so the bodies' momenta are kept; body-frame offsets are
-        recomputed)."""
+        recomputed in the bodies' orientations, ``body_q``, so the body frames stay the
+        lattices of their particles)."""
         P = self.particles
         return {
             "x": P.state.x.to_numpy(), "v": P.state.v.to_numpy(), "h": P.state.h.to_numpy(),
@@ -215,7 +216,8 @@ class Simulation:
             "body": P.model.body.to_numpy(),
             "time": float(self.time), "frame": int(self.frame), "steps": int(self.steps),
             "dt": float(self.dt), "initial_ice_mass": float(self.initial_ice_mass),
-            **({"next_body_id": int(self.rigid.next_id)} if self.rigid is not None else {}),
+            **({"next_body_id": int(self.rigid.next_id), "body_q": self.rigid.q.to_numpy()}
+               if self.rigid is not None else {}),
         }
 
     def load_state_dict(self, d: dict) -> None:
@@ -236,7 +238,7 @@ class Simulation:
         if self.rigid is not None:
             # bodies follow from the particles' rigid velocities; new pieces continue
             # the body indices where the checkpointed run left them
-            self.rigid.reset(int(d.get("next_body_id", -1)))
+            self.rigid.reset(int(d.get("next_body_id", -1)), d.get("body_q"))
         self.time = float(d["time"])
         self.frame = int(d["frame"])
         self.steps = int(d["steps"])

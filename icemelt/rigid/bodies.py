@@ -249,11 +249,14 @@ class RigidBodies(BodyMotion):
         self._sum_inertia(n, f)
         self._finish_bodies(f)
 
-    def reset(self, next_id: int = -1) -> None:
+    def reset(self, next_id: int = -1, q=None) -> None:
         """Rebuild every body from its particles at the next step (after a checkpoint
-        was loaded: masses, centres, inertia and momenta follow from the particles).
-        New pieces get indices from ``next_id`` on (at least one past the highest body
-        index the particles carry), so indices stay unique across a resume."""
+        was loaded: masses, centres, inertia and momenta follow from the particles;
+        orientations from ``q``, (capacity, 4), when given). New pieces get indices
+        from ``next_id`` on (at least one past the highest body index the particles
+        carry), so indices stay unique across a resume."""
+        if q is not None and np.shape(q) == (self.capacity, 4):
+            self.q.from_numpy(np.asarray(q, np.float32))
         carried = int(self.P.model.body.to_numpy().max(initial=-1)) + 1
         self.next_id = max(int(next_id), carried)
         self._built = False

@@ -15,7 +15,7 @@ class Rigid(Strict):
 
     enabled: bool = Field(False, description="move each ice object (and each connected piece of it) as a rigid body; default false (ice is a static boundary)")
     stiffness: Optional[PositiveFloat] = Field(None, description="normal spring constant of one particle contact (N/m); default 1000 m_p |g| / spacing (g at least 9.81 m/s^2, m_p the ice particle mass): a column of 10 particles compresses its contact by 1% of the spacing")
-    restitution: Annotated[StrictFloat, Field(gt=0, le=1.0, allow_inf_nan=False)] = Field(0.1, description="coefficient of restitution of one particle contact (-), sets the dashpot; default 0.1")
+    restitution: Annotated[StrictFloat, Field(gt=0, le=1.0, allow_inf_nan=False)] = Field(0.1, description="coefficient of restitution of a body hitting a solid or another body (-), sets the dashpot of the no-adhesion contact (docs/model.md); default 0.1")
     friction_solid: Annotated[StrictFloat, Field(ge=0, le=10.0, allow_inf_nan=False)] = Field(0.3, description="Coulomb friction coefficient of ice on solids and walls (-); default 0.3")
     friction_ice: Annotated[StrictFloat, Field(ge=0, le=10.0, allow_inf_nan=False)] = Field(0.1, description="Coulomb friction coefficient of ice on ice (-); default 0.1")
     split_every: Annotated[int, Field(ge=1, le=1_000_000)] = Field(10, description="steps between checks for bodies cut into pieces by melting (-); default 10")

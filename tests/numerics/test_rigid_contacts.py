@@ -136,3 +136,32 @@ def test_cube_on_support_in_air_presses_with_its_weight():
     m = sim.rigid.bodies()[0][0]
     ratio = float(np.mean(forces, axis=0)[2] / (m * G))
     assert abs(ratio - 1.0) < 0.01, ratio
+
+
+def test_turned_body_keeps_its_lattice_across_a_checkpoint():
+    """Zero gravity, a 4 x 4 x 4 cube turned by spinning: its particles' faces in the
+    body frame are the cube's 96 outer faces, and after a checkpoint round trip too
+    (body orientations are saved; rebuilt in the world frame, the turned particles would
+    find no lattice neighbour and show all 384 faces)."""
+    def new_sim():
+        return _sim([_box([0.1, 0.1, 0.1], [0.15, 0.15, 0.15])], [0.3, 0.3, 0.3],
+                    gravity=(0.0, 0.0, 0.0))
+
+    def exposed_faces(sim):
+        body = sim.particles.model.body.to_numpy()
+        mask = sim.rigid.ice_exposed.to_numpy()[body >= 0]
+        return int(sum(bin(int(m)).count("1") for m in mask))
+
+    sim = new_sim()
+    p = sim.particles.to_numpy()
+    ice = p["kind"] == KIND_ICE
+    v = p["v"].copy()
+    v[ice] = np.cross([0.3, 0.5, 1.0], p["x"][ice] - p["x"][ice].mean(0))
+    sim.particles.state.v.from_numpy(v.astype(np.float32))
+    for _ in range(50):
+        sim.step(1e-2)   # about 0.6 rad
+    assert exposed_faces(sim) == 96
+    resumed = new_sim()
+    resumed.load_state_dict(sim.state_dict())
+    resumed.step(1e-4)
+    assert exposed_faces(resumed) == 96
