@@ -8,13 +8,14 @@ switches off is an :class:`Off` that does nothing):
   4. forces      pressure (eq. 2), pair-mean viscosity (eq. 3), gravity, air buoyancy (eq. 6)
   5. heat        conduction between all kinds (eq. 1, Cleary & Monaghan 1999), emitters
   6. phase       enthalpy -> temperature; ice that absorbed its latent heat becomes water
-  7. rigid       (rigid.enabled) melted particles leave their bodies, bodies split into
-                 connected pieces, force and torque per body (fluid, gravity, contacts),
-                 integrate the bodies and place their particles
+  7. rigid       (rigid.enabled) melted particles leave their bodies, refrozen ones join
+                 them, bodies split into connected pieces; force and torque of fluid and
+                 gravity per body, then sub-steps of contacts, body integration and
+                 rigid placement (:mod:`icemelt.rigid.substeps`)
   8. integrate   symplectic Euler for fluid particles, domain backstop
   9. guard + dt  the step's one host read (:class:`~icemelt.guard.StepGuard`): blow-up
-                 checks, then the next step from the CFL, force, viscosity,
-                 heat-diffusion and contact limits (:mod:`icemelt.timestep`)
+                 checks, then the next step from the CFL, force, viscosity and
+                 heat-diffusion limits (:mod:`icemelt.timestep`)
 With sph.frozen only 1, 2 (for the neighbour lists), 5, 6 and 9 run.
 
 Stage timers synchronise the device only when ``profile`` is set (``--profile``, the
@@ -32,7 +33,7 @@ from icemelt.builder import CELLS_PER_H, Model, ModelBuilder, build_model
 from icemelt.emitters import Emitters
 from icemelt.guard import SimulationBlowUp, StepGuard
 from icemelt.materials import MaterialFields
-from icemelt.neighbors import NeighborGrid
+from icemelt.neighbors import NeighborGrid, neighbor_capacity
 from icemelt.rigid.bodies import RigidBodies
 from icemelt.sph.wcsph import WCSPH
 from icemelt.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_WATER, Particles
@@ -42,15 +43,17 @@ from icemelt.timing import StageTimers
 
 log = logging.getLogger(__name__)
 
-#: Length of a particle's neighbour list; about 33 at rest with h = 2 spacings.
+#: Length of a particle's neighbour list at h = 2 spacings (about 33 at rest); larger
+#: smoothing ratios get longer lists (:func:`icemelt.neighbors.neighbor_capacity`).
 MAX_NEIGHBORS = 64
+
 
 #: Older names, kept for callers of the first versions.
 Plan = Model
 plan = build_model
 
 __all__ = ["MAX_NEIGHBORS", "Model", "ModelBuilder", "Off", "Simulation", "SimulationBlowUp",
-           "Stage", "StepLimits", "build_model", "plan"]
+           "Stage", "StepLimits", "build_model", "neighbor_capacity", "plan"]
 
 
 class Stage:
@@ -97,8 +100,9 @@ class Simulation:
         self.n = self.built.n
         self.particles = Particles(self.built.particles)
         pad = self.wall_layers * s
+        self.max_neighbors = neighbor_capacity(self.params.h / s, MAX_NEIGHBORS)
         self.grid = NeighborGrid(lat.origin - pad, lat.inner_hi + pad, self.params.h, self.n,
-                                 cells_per_h=CELLS_PER_H, max_neighbors=MAX_NEIGHBORS)
+                                 cells_per_h=CELLS_PER_H, max_neighbors=self.max_neighbors)
         self.materials = MaterialFields(model.materials)
         self.guard = StepGuard()
         self.timers = T = StageTimers(sync=ti.sync if profile else None)
@@ -114,8 +118,9 @@ class Simulation:
         self.sph = WCSPH(self.particles, self.grid, self.params, self.materials, self.guard,
                          heat=self.heat)
         if model.rigid is not None:
+            can_freeze = self.built.counts["water"] if model.thermal.refreezing else 0
             self.rigid = RigidBodies(self.particles, self.grid, model.rigid,
-                                     n_ice=self.built.counts["ice"], guard=self.guard)
+                                     n_ice=self.built.counts["ice"] + can_freeze, guard=self.guard)
         moving = not scene.sph.frozen
         on = lambda cond, name, fn: Stage(name, fn, T) if cond else Off()  # noqa: E731
         self.stage_neighbors = Stage("neighbors", self._neighbors, T)
@@ -192,7 +197,7 @@ class Simulation:
             n += 1
         self.time = t_end
         self.frame += 1
-        self.guard.check_overflow(int(self.grid.overflow[None]), MAX_NEIGHBORS, self.frame)
+        self.guard.check_overflow(int(self.grid.overflow[None]), self.max_neighbors, self.frame)
         return n
 
     # -- checkpoints -------------------------------------------------------------------
@@ -201,7 +206,8 @@ class Simulation:
         groups, in their current order) and the clock. numpy arrays and Python scalars.
         Rigid bodies are rebuilt from their particles on loading (their particles carry
         the rigid velocities, so the bodies' momenta are kept; body-frame offsets are
-        recomputed)."""
+        recomputed in the bodies' orientations, ``body_q``, so the body frames stay the
+        lattices of their particles)."""
         P = self.particles
         return {
             "x": P.state.x.to_numpy(), "v": P.state.v.to_numpy(), "h": P.state.h.to_numpy(),
@@ -210,7 +216,8 @@ class Simulation:
             "body": P.model.body.to_numpy(),
             "time": float(self.time), "frame": int(self.frame), "steps": int(self.steps),
             "dt": float(self.dt), "initial_ice_mass": float(self.initial_ice_mass),
-            **({"next_body_id": int(self.rigid.next_id)} if self.rigid is not None else {}),
+            **({"next_body_id": int(self.rigid.next_id), "body_q": self.rigid.q.to_numpy()}
+               if self.rigid is not None else {}),
         }
 
     def load_state_dict(self, d: dict) -> None:
@@ -231,7 +238,7 @@ class Simulation:
         if self.rigid is not None:
             # bodies follow from the particles' rigid velocities; new pieces continue
             # the body indices where the checkpointed run left them
-            self.rigid.reset(int(d.get("next_body_id", -1)))
+            self.rigid.reset(int(d.get("next_body_id", -1)), d.get("body_q"))
         self.time = float(d["time"])
         self.frame = int(d["frame"])
         self.steps = int(d["steps"])
