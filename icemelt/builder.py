@@ -29,8 +29,8 @@ import numpy as np
 
 from icemelt import runtime
 from icemelt.geometry.lattice import Lattice, block_indices, make_lattice, wall_indices
-from icemelt.limits import (gib, lattice_points, overlaps_domain, surface_bytes, voxelize_bytes,
-                            warn_emitters)
+from icemelt.limits import (available_memory_bytes, gib, lattice_points, overlaps_domain,
+                            surface_bytes, voxelize_bytes, warn_emitters)
 from icemelt.materials import MaterialTable
 from icemelt.neighbors import neighbor_capacity
 from icemelt.rigid.contact import RigidParams, damping_ratio, default_stiffness
@@ -234,18 +234,6 @@ def rigid_params(scene, m_particle: float, box_lo, box_hi) -> RigidParams:
                        mu_solid=float(r.friction_solid), mu_ice=float(r.friction_ice),
                        split_every=int(r.split_every), m_particle=float(m_particle),
                        box_lo=tuple(box_lo), box_hi=tuple(box_hi))
-
-
-def available_memory_bytes() -> int:
-    """Memory the system can still give (MemAvailable), or 0 when unknown."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return 0
 
 
 def build_particles(loaded, mass_volume: float, wall_layers: int, meshes=None) -> BuiltScene:

@@ -91,3 +91,15 @@ def warn_emitters(scene) -> None:
                         name)
         elif not scene.air.enabled:
             log.warning("emitter %s acts on air, but air.enabled is false: it does nothing", name)
+
+
+def available_memory_bytes() -> int:
+    """Memory the system can still give (MemAvailable), or 0 when unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0

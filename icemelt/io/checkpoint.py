@@ -122,6 +122,10 @@ def validate_state(data: Mapping) -> str:
         top = int(np.asarray(data["kind"]).max())
         if top >= len(KIND_NAMES):
             return f"kind holds {top}, not a kind (0..{len(KIND_NAMES) - 1})"
+    if "body_q" in data:   # rigid bodies' orientations (quaternions), one row per body slot
+        q = np.asarray(data["body_q"])
+        if q.ndim != 2 or q.shape[1] != 4 or _number_kind(q) != "f" or not np.isfinite(q).all():
+            return f"body_q has shape {q.shape} / {q.dtype}, expected finite (M, 4) numbers"
     for name, (kind, lowest, strict) in _SCALARS.items():
         if name not in data:
             continue

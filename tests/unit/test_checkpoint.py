@@ -199,3 +199,22 @@ def test_sigint_finishes_frame_saves_checkpoint_and_resumes(tmp_path):
     assert 1 <= ck["frame"] < 400 and logged[-1]["frame"] == ck["frame"]
     assert cli.main(["run", "--resume", str(run), "--frames", str(ck["frame"] + 1), "-q"]) == 0
     assert [r["frame"] for r in read_log(run / "log.jsonl")] == list(range(1, ck["frame"] + 2))
+
+
+def test_bad_body_orientations_are_refused(tmp_path):
+    """A checkpoint whose rigid-body quaternions are not finite (M, 4) numbers is refused
+    before use, like every other array."""
+    from icemelt.io.checkpoint import CheckpointError, read_checkpoint, write_checkpoint
+
+    good = {"x": np.zeros((2, 3), np.float32), "v": np.zeros((2, 3), np.float32),
+            "h": np.zeros(2, np.float32), "T": np.zeros(2, np.float32),
+            "m": np.ones(2, np.float32), "kind": np.array([2, 2], np.int32),
+            "obj": np.zeros(2, np.int32), "flags": np.zeros(2, np.int32),
+            "body": np.zeros(2, np.int32), "time": 0.0, "frame": 0, "steps": 0, "dt": 1e-4,
+            "initial_ice_mass": 2.0, "next_body_id": 1, "body_q": np.tile([1.0, 0, 0, 0], (5, 1))}
+    write_checkpoint(tmp_path / "ok.npz", good)
+    assert read_checkpoint(tmp_path / "ok.npz")["body_q"].shape == (5, 4)
+    for bad in (np.full((5, 4), np.nan), np.ones((5, 3)), np.ones(4)):
+        write_checkpoint(tmp_path / "bad.npz", {**good, "body_q": bad})
+        with pytest.raises(CheckpointError, match="body_q"):
+            read_checkpoint(tmp_path / "bad.npz")
