@@ -156,16 +156,21 @@ def test_hot_air_rises_cold_air_sinks(temperature, direction):
     blob = {"name": "blob", "kind": "air", "temperature": temperature,
             "primitive": {"type": "sphere", "radius": 0.06}, "position": [0.15, 0.15, 0.25]}
     sim = Simulation(_air_scene([blob]))
-    p = sim.particles.to_numpy()
-    mine = p["obj"] == 0
-    z0 = p["x"][mine, 2].mean()
+
+    def heights(p):
+        """Mean height (m) of the blob and of the ambient air around it."""
+        ambient = (p["kind"] == KIND_AIR) & (p["obj"] != 0)
+        return p["x"][p["obj"] == 0, 2].mean(), p["x"][ambient, 2].mean()
+
+    z0, z0_amb = heights(sim.particles.to_numpy())
     _run_until(sim, 0.3)
-    p = sim.particles.to_numpy()
-    dz = p["x"][p["obj"] == 0, 2].mean() - z0
+    z, z_amb = heights(sim.particles.to_numpy())
+    # against the ambient air, which settles a little under its own weight (the sound
+    # speed is sized from what moves fast, not from the air column: docs/model.md)
+    dz = (z - z0) - (z_amb - z0_amb)
     assert direction * dz > 0.01, dz  # more than half a spacing in 0.3 s
     # the ambient air hardly moves in the mean
-    amb = p["kind"] == KIND_AIR
-    assert np.abs(p["x"][amb & (p["obj"] != 0), 2].mean() - 0.25) < 0.02
+    assert abs(z_amb - 0.25) < 0.02
 
 
 def test_emitter_heats_where_it_points():
