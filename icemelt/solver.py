@@ -43,6 +43,8 @@ from icemelt.timing import StageTimers
 
 log = logging.getLogger(__name__)
 
+#: Particles per block of the diagnostics sums (one thread sums a block in order).
+REDUCE_BLOCK = 1024
 #: Length of a particle's neighbour list at h = 2 spacings (about 33 at rest); larger
 #: smoothing ratios get longer lists (:func:`icemelt.neighbors.neighbor_capacity`).
 MAX_NEIGHBORS = 64
@@ -137,7 +139,8 @@ class Simulation:
         ice = p0.kind == KIND_ICE
         self.initial_ice_mass = float(p0.m[ice].astype(np.float64).sum())
         self._acc_type = ti.f64 if runtime.has_f64_atomics() else ti.f32
-        self._reduce_out = ti.field(self._acc_type, (len(KIND_NAMES), 6))
+        self._n_blocks = (self.n + REDUCE_BLOCK - 1) // REDUCE_BLOCK
+        self._reduce_out = ti.field(self._acc_type, (self._n_blocks, len(KIND_NAMES), 6))
         self.time = 0.0
         self.frame = 0
         self.steps = 0
@@ -255,22 +258,26 @@ class Simulation:
 
     @ti.kernel
     def _reduce(self):
-        """Sums per kind into _reduce_out (cleared before): f64 where the backend has
-        f64 atomics (runtime.has_f64_atomics), else f32."""
+        """Sums per kind and block of REDUCE_BLOCK particles into _reduce_out (cleared
+        before), each block summed in particle order by one thread, so the totals do not
+        depend on thread timing; f64 where the backend has f64 (runtime.has_f64_atomics),
+        else f32."""
         L = self.model.thermal.latent_heat
-        for i in range(self.n):
-            k = self.particles.model.kind[i]
-            if self.particles.model.obj[i] >= 0:
-                m = ti.cast(self.particles.model.m[i] * self.materials.tmf[k], self._acc_type)  # physical mass
-                v = self.particles.state.v[i]
-                h = self.particles.state.h[i]
-                self._reduce_out[k, 0] += 1.0
-                self._reduce_out[k, 1] += m
-                self._reduce_out[k, 2] += 0.5 * m * ti.cast(v.dot(v), self._acc_type)
-                self._reduce_out[k, 3] += m * ti.cast(h, self._acc_type)
-                self._reduce_out[k, 4] += ti.cast(self.particles.state.T[i], self._acc_type)
-                if k == KIND_ICE:  # the part of an ice particle not yet melted
-                    self._reduce_out[k, 5] += m * ti.cast(1.0 - ti.math.clamp(h / L, 0.0, 1.0), self._acc_type)
+        for blk in range(self._n_blocks):
+            for i in range(blk * REDUCE_BLOCK, ti.min((blk + 1) * REDUCE_BLOCK, self.n)):
+                k = self.particles.model.kind[i]
+                if self.particles.model.obj[i] >= 0:
+                    m = ti.cast(self.particles.model.m[i] * self.materials.tmf[k], self._acc_type)  # physical mass
+                    v = self.particles.state.v[i]
+                    h = self.particles.state.h[i]
+                    self._reduce_out[blk, k, 0] += 1.0
+                    self._reduce_out[blk, k, 1] += m
+                    self._reduce_out[blk, k, 2] += 0.5 * m * ti.cast(v.dot(v), self._acc_type)
+                    self._reduce_out[blk, k, 3] += m * ti.cast(h, self._acc_type)
+                    self._reduce_out[blk, k, 4] += ti.cast(self.particles.state.T[i], self._acc_type)
+                    if k == KIND_ICE:  # the part of an ice particle not yet melted
+                        self._reduce_out[blk, k, 5] += m * ti.cast(
+                            1.0 - ti.math.clamp(h / L, 0.0, 1.0), self._acc_type)
 
     def diagnostics(self) -> dict:
         """Per kind (walls excluded): counts, mass (kg), mean temperature (degC); kinetic
@@ -279,7 +286,10 @@ class Simulation:
         present at the start (by mass, partial melting counted)."""
         self._reduce_out.fill(0)
         self._reduce()
-        r = self._reduce_out.to_numpy().astype(np.float64)
+        blocks = self._reduce_out.to_numpy().astype(np.float64)
+        r = np.zeros(blocks.shape[1:])
+        for b in blocks:   # in block order: the same totals run after run
+            r += b
         counts = {k: int(r[i, 0]) for i, k in enumerate(KIND_NAMES)}
         mass = {k: float(r[i, 1]) for i, k in enumerate(KIND_NAMES)}
         fluid = [i for i, k in enumerate(KIND_NAMES) if k in ("water", "air")]
