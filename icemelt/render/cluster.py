@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Callable, List, Optional, Sequence
 
 from icemelt.render.frames import (
-    FRAMES_DIR, VIDEO_FILE, FrameRenderer, RenderError, RerenderResult, _read_npz, frame_png,
-    load_run, write_png, write_video)
+    FRAMES_DIR, FrameRenderer, RenderError, RerenderResult, _read_npz, frame_png, load_run,
+    run_video, write_png)
 
 log = logging.getLogger(__name__)
 
@@ -139,9 +139,4 @@ def render_on_cluster(run_root, address: Optional[str] = None, *, mode: Optional
         if own:
             ray.shutdown()
     ordered: List[Path] = [pngs[f] for f, _ in frames]
-    video = None
-    if len(ordered) > 1:
-        video = write_video(ordered, root / VIDEO_FILE, scene.time.fps / scene.output.every)
-    elif (root / VIDEO_FILE).is_file():
-        (root / VIDEO_FILE).unlink()
-    return RerenderResult(frames=tuple(ordered), video=video, mode=mode)
+    return RerenderResult(frames=tuple(ordered), video=run_video(ordered, root, scene), mode=mode)

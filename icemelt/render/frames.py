@@ -366,9 +366,14 @@ def rerender_run(run_root, *, mode: Optional[str] = None, spp: Optional[int] = N
         pngs.append(write_png(frame_png(root, frame), renderer.picture(_read_npz(npz))))
         log.info("rendered frame %d (%s) -> %s%s", frame, mode, pngs[-1], "".join(
             f", {k} {v:.2f} s" for k, v in renderer.last_times.items()))
-    video = None
+    return RerenderResult(frames=tuple(pngs), video=run_video(pngs, root, scene), mode=mode)
+
+
+def run_video(pngs: Sequence[Path], root: Path, scene) -> Optional[Path]:
+    """video.mp4 of a re-rendered run from its PNGs (two or more), at the scene's output
+    rate; with fewer pictures an old video.mp4 is removed. Returns the video or None."""
     if len(pngs) > 1:
-        video = write_video(pngs, root / VIDEO_FILE, scene.time.fps / scene.output.every)
-    elif (root / VIDEO_FILE).is_file():
+        return write_video(pngs, root / VIDEO_FILE, scene.time.fps / scene.output.every)
+    if (root / VIDEO_FILE).is_file():
         (root / VIDEO_FILE).unlink()
-    return RerenderResult(frames=tuple(pngs), video=video, mode=mode)
+    return None

@@ -16,17 +16,10 @@ import numpy as np
 import pytest
 
 from icemelt import cli
+from tiny_scene import TINY
 
 ROOT = Path(__file__).resolve().parents[2]
 
-TINY = """\
-name: tiny
-domain: {lo: [0, 0, 0], hi: [0.2, 0.2, 0.2]}
-spacing: 0.04
-time: {frames: 2, fps: 30}
-water_blocks:
-  - {lo: [0, 0, 0], hi: [0.1, 0.2, 0.1]}
-"""
 
 
 def _write(tmp_path, name, content) -> Path:

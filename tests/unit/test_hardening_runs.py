@@ -22,19 +22,12 @@ import numpy as np
 import pytest
 
 from icemelt import cli, runtime
+from tiny_scene import TINY
 from icemelt.io import RunDir, RunDirError, read_log
 from icemelt.io.checkpoint import CheckpointError, read_checkpoint, write_checkpoint
 
 ROOT = Path(__file__).resolve().parents[2]
 
-TINY = """\
-name: tiny
-domain: {lo: [0, 0, 0], hi: [0.2, 0.2, 0.2]}
-spacing: 0.04
-time: {frames: 2, fps: 30}
-water_blocks:
-  - {lo: [0, 0, 0], hi: [0.1, 0.2, 0.1]}
-"""
 
 
 def _scene(tmp_path, text=TINY, name="tiny.yaml") -> Path:
