@@ -45,7 +45,7 @@ def melt(n_particles: int, spacing: float = 0.01) -> dict:
         "name": f"bench_melt_{n_particles}",
         "domain": {"lo": [0, 0, 0], "hi": [a, a, 0.6 * a]},
         "spacing": spacing,
-        "heat": {"time_scale": 100.0},
+        "heat": {"melt_speedup": 100.0},
         "air": {"enabled": True, "temperature": 30.0},
         "water_blocks": [{"lo": [0, 0, 0], "hi": [a, a, 0.2 * a], "temperature": 20.0}],
         "objects": [{"kind": "ice", "temperature": -5.0,

@@ -31,7 +31,7 @@ from icemelt import runtime
 from icemelt.geometry.lattice import Lattice, block_indices, make_lattice, wall_indices
 from icemelt.limits import (available_memory_bytes, gib, lattice_points, overlaps_domain,
                             surface_bytes, voxelize_bytes, warn_emitters)
-from icemelt.materials import MaterialTable
+from icemelt.materials import MaterialTable, heat_capacities, latent_heat
 from icemelt.neighbors import neighbor_capacity
 from icemelt.rigid.contact import RigidParams, damping_ratio, default_stiffness
 from icemelt.sph.kernels import lattice_kernel_sum
@@ -178,11 +178,13 @@ class ModelBuilder:
         lat = built.lattice
         c0 = float(scene.sph.sound_speed or sound_speed_default(scene, built))
         mats = MaterialTable.from_scene(scene, c0)
+        interface = bool(scene.air.enabled or built.counts["air"] > 0) and scene.air.interface == "penetration"
         thermal = ThermalParams(
-            enabled=bool(scene.heat.enabled), latent_heat=float(scene.heat.latent_heat),
+            enabled=bool(scene.heat.enabled), latent_heat=latent_heat(scene),
             melting_point=float(scene.heat.melting_point),
-            refreezing=bool(scene.heat.refreezing), time_scale=float(scene.heat.time_scale),
-            air_theta=float(scene.air.theta), rigid_ice=rigid_on(scene))
+            refreezing=bool(scene.heat.refreezing),
+            air_theta=float(scene.air.theta), rigid_ice=rigid_on(scene),
+            interface=interface, spacing=s, air_alpha=air_diffusivity(scene))
         params = SPHParams(
             spacing=s, h=h, kappa=1.0 / (s ** 3 * lattice_kernel_sum(s, h)), sound_speed=c0,
             gravity=tuple(float(g) for g in scene.gravity),
@@ -201,7 +203,7 @@ class ModelBuilder:
         kinds = [k for k, name in enumerate(KIND_NAMES) if built.counts[name] > 0]
         if scene.domain.wall_temperature is not None and KIND_SOLID not in kinds:
             kinds.append(KIND_SOLID)
-        alpha_heat = mats.diffusivity_limit(kinds, thermal.time_scale) if thermal.enabled else 0.0
+        alpha_heat = mats.diffusivity_limit(kinds, thermal.interface) if thermal.enabled else 0.0
         limits = step_limits(params, mats, scene, alpha_heat,
                              a_max=float(np.linalg.norm(scene.gravity)),
                              v_max=float(np.max(np.linalg.norm(built.particles.v, axis=1))),
@@ -305,8 +307,7 @@ def build_particles(loaded, mass_volume: float, wall_layers: int, meshes=None) -
         [np.full(len(p[0]), p[col], dtype) for p in parts])
     kind = rep(1, np.int32)
     T = rep(4, np.float32)
-    mats = scene.materials
-    c = np.array([getattr(mats, k).heat_capacity for k in KIND_NAMES])
+    c = np.array(heat_capacities(scene))
     rest = np.array([_rest_density(scene, k) for k in range(len(KIND_NAMES))], np.float64)
     rest[KIND_AIR] *= scene.air.mass_scale
     rho0 = rest[kind]
@@ -321,12 +322,18 @@ def build_particles(loaded, mass_volume: float, wall_layers: int, meshes=None) -
         x=lat.points(idx),
         v=np.concatenate([np.tile(np.asarray(p[3], np.float32), (len(p[0]), 1)) for p in parts]),
         m=(rho0 * mass_volume).astype(np.float32), kind=kind, obj=rep(2, np.int32),
-        h=enthalpy_np(kind, T, c, scene.heat.latent_heat, tm), T=T, flags=rep(5, np.int32))
+        h=enthalpy_np(kind, T, c, latent_heat(scene), tm), T=T, flags=rep(5, np.int32))
     counts = {name: int((kind == k).sum()) for k, name in enumerate(KIND_NAMES)}
     counts["wall"] = int(len(walls))
     counts["solid"] -= counts["wall"]
     return BuiltScene(particles=arrays, lattice=lat, object_names=names, counts=counts,
                       n_wall=int(len(walls)))
+
+
+def air_diffusivity(scene) -> float:
+    """The air's physical thermal diffusivity k / (rho c) at its rest density (m^2/s)."""
+    air = scene.materials.air
+    return float(air.conductivity) / (float(air.density) * float(air.heat_capacity))
 
 
 def _rest_density(scene, kind: int) -> float:

@@ -4,8 +4,8 @@ and pushes it.
 A temperature emitter drives the enthalpy of the air in its region toward that of its
 temperature with time constant relax_time; a power emitter shares its power among the
 air particles in its region by their volume (particle i receives P V_i / sum V_air in
-the region), so exactly P (times heat.time_scale, like every heat flow) goes into the
-air; with no air in the region it delivers nothing.
+the region), so exactly P goes into the air; with no air in the region it delivers
+nothing. Both kinds act on the simulation's one clock, as every heat flow does.
 A non-zero push velocity relaxes the air's velocity toward it with the same time
 constant. Emitters switch on and off by their schedule.
 
@@ -28,8 +28,7 @@ MODE_POWER = 1
 class Emitters:
     """All emitters of a scene in small fields; ``apply`` is one pass over particles."""
 
-    def __init__(self, particles, heat, materials, emitters, melting_point: float,
-                 time_scale: float):
+    def __init__(self, particles, heat, materials, emitters, melting_point: float):
         self.P = particles
         self.heat = heat
         self.mat = materials
@@ -42,7 +41,7 @@ class Emitters:
         self.lo = ti.Vector.field(3, ti.f32, m)  # box lo, or sphere centre
         self.hi = ti.Vector.field(3, ti.f32, m)  # box hi, or (radius, 0, 0)
         self.mode = ti.field(ti.i32, m)
-        self.value = ti.field(ti.f32, m)        # target h (J/kg) or scaled power (W)
+        self.value = ti.field(ti.f32, m)        # target h (J/kg) or power (W)
         self.inv_tau = ti.field(ti.f32, m)
         self.vel = ti.Vector.field(3, ti.f32, m)
         self.push = ti.field(ti.i32, m)
@@ -60,7 +59,7 @@ class Emitters:
                 self.value[e] = air_c * (spec.temperature - melting_point)
             else:
                 self.mode[e] = MODE_POWER
-                self.value[e] = spec.power * time_scale
+                self.value[e] = spec.power
             self.inv_tau[e] = 1.0 / spec.relax_time
             self.vel[e] = spec.velocity
             self.push[e] = int(math.sqrt(sum(c * c for c in spec.velocity)) > 0)

@@ -8,7 +8,9 @@ One row per particle kind (index ``KIND_*`` of :mod:`icemelt.state`), SI units:
   viscosity            Pa s     effective dynamic viscosity: physical plus Monaghan's
                                 artificial term (:func:`icemelt.sph.viscosity.effective_viscosity`)
   conductivity         W/(m K)
-  heat_capacity        J/(kg K)
+  heat_capacity        J/(kg K)     ice's is divided by ``heat.melt_speedup`` (with the
+                                latent heat, :func:`latent_heat`): the ice needs less energy
+                                to warm and melt, every other material stays physical
   thermal_mass_factor  -        thermal mass / momentum mass: 1, except 1 / mass_scale for air
 
 :class:`MaterialTable` is the host copy (decided by the model builder, stored in the
@@ -21,9 +23,23 @@ from typing import Sequence, Tuple
 import taichi as ti
 
 from icemelt.sph.viscosity import effective_viscosity
-from icemelt.state import KIND_AIR, KIND_NAMES
+from icemelt.state import KIND_AIR, KIND_ICE, KIND_NAMES
 
 Row = Tuple[float, float, float, float]
+
+
+def heat_capacities(scene) -> Tuple[float, ...]:
+    """Heat capacity by kind (J/(kg K)) as the model uses it: the ice's divided by
+    ``heat.melt_speedup`` (docs/model.md, 'Melt speed-up')."""
+    mats = scene.materials
+    speedup = float(scene.heat.melt_speedup)
+    return tuple(float(getattr(mats, name).heat_capacity) / (speedup if k == KIND_ICE else 1.0)
+                 for k, name in enumerate(KIND_NAMES))
+
+
+def latent_heat(scene) -> float:
+    """Latent heat of fusion as the model uses it (J/kg): divided by ``heat.melt_speedup``."""
+    return float(scene.heat.latent_heat) / float(scene.heat.melt_speedup)
 
 
 @dataclass(frozen=True)
@@ -49,20 +65,28 @@ class MaterialTable:
                      for name, r in zip(KIND_NAMES, rest))
         return cls(rest_density=rest, viscosity=visc,
                    conductivity=tuple(float(getattr(mats, k).conductivity) for k in KIND_NAMES),
-                   heat_capacity=tuple(float(getattr(mats, k).heat_capacity) for k in KIND_NAMES),
+                   heat_capacity=heat_capacities(scene),
                    thermal_mass_factor=tuple(1.0 / f for f in scale))
 
-    def diffusivity_limit(self, kinds: Sequence[int], time_scale: float = 1.0) -> float:
-        """Largest k_ij / (rho c)_i over pairs of the ``kinds`` present, times
-        ``time_scale`` (m^2/s); k_ij the harmonic mean of the pair."""
+    def diffusivity_limit(self, kinds: Sequence[int], air_interface: bool = False) -> float:
+        """Largest k_ij / (rho c)_i over pairs of the ``kinds`` present (m^2/s); k_ij the
+        harmonic mean of the pair. With ``air_interface`` (the boundary-layer model of
+        :mod:`icemelt.thermal.heat`) air's conductivity toward other kinds is raised
+        without bound on their side, k_ij <= 2 k_other; on the air's side the model caps
+        its own factor so that this limit still holds."""
         best = 0.0
         for a in kinds:
             rc = self.rest_density[a] * self.thermal_mass_factor[a] * self.heat_capacity[a]
             for b in kinds:
                 ka, kb = self.conductivity[a], self.conductivity[b]
                 if ka > 0 and kb > 0:
-                    best = max(best, 2 * ka * kb / (ka + kb) / rc)
-        return best * time_scale
+                    k = 2 * ka * kb / (ka + kb)
+                    if air_interface and (a == KIND_AIR) != (b == KIND_AIR):
+                        if a == KIND_AIR:
+                            continue
+                        k = 2 * ka
+                    best = max(best, k / rc)
+        return best
 
 
 @ti.data_oriented

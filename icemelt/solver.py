@@ -115,8 +115,7 @@ class Simulation:
             if scene.emitters:
                 self.emitters = Emitters(self.particles, self.heat, self.materials,
                                          scene.emitters,
-                                         melting_point=model.thermal.melting_point,
-                                         time_scale=model.thermal.time_scale)
+                                         melting_point=model.thermal.melting_point)
         self.sph = WCSPH(self.particles, self.grid, self.params, self.materials, self.guard,
                          heat=self.heat)
         if model.rigid is not None:
@@ -171,7 +170,7 @@ class Simulation:
         self.stage_boundary(n)
         self.stage_forces(n)
         self.stage_heat(dt)
-        self.stage_phase(n)
+        self.stage_phase(n, dt)
         self.stage_rigid(n, dt)
         self.stage_integrate(n, dt)
         report = self.guard.read()   # the step's one read back from the device
@@ -214,7 +213,7 @@ class Simulation:
         P = self.particles
         return {
             "x": P.state.x.to_numpy(), "v": P.state.v.to_numpy(), "h": P.state.h.to_numpy(),
-            "T": P.state.T.to_numpy(), "m": P.model.m.to_numpy(), "kind": P.model.kind.to_numpy(),
+            "T": P.state.T.to_numpy(), "tc": P.state.tc.to_numpy(), "m": P.model.m.to_numpy(), "kind": P.model.kind.to_numpy(),
             "obj": P.model.obj.to_numpy(), "flags": P.model.flags.to_numpy(),
             "body": P.model.body.to_numpy(),
             "time": float(self.time), "frame": int(self.frame), "steps": int(self.steps),
@@ -232,6 +231,8 @@ class Simulation:
         P.state.v.from_numpy(np.asarray(d["v"], np.float32))
         P.state.h.from_numpy(np.asarray(d["h"], np.float32))
         P.state.T.from_numpy(np.asarray(d["T"], np.float32))
+        P.state.tc.from_numpy(np.asarray(d["tc"], np.float32) if "tc" in d
+                              else np.zeros(self.n, np.float32))
         P.model.m.from_numpy(np.asarray(d["m"], np.float32))
         P.model.kind.from_numpy(np.asarray(d["kind"], np.int32))
         P.model.obj.from_numpy(np.asarray(d["obj"], np.int32))

@@ -10,10 +10,12 @@ Three groups (after Warp's Model/State split):
                 mass in the body frame; meaningful only when body >= 0);
   * ``state``   per-particle dynamic values, also reordered: x (m), v (m/s),
                 h (J/kg, specific enthalpy; 0 = ice at the melting point),
-                T (degC, follows from h and kind);
+                T (degC, follows from h and kind), tc (s, how long an air particle
+                has been in contact with other kinds: the interface model of
+                :mod:`icemelt.thermal.heat`; 0 for every other particle);
   * ``scratch`` recomputed every step, never reordered: rho (kg/m^3), p (Pa),
-                vol (m^3, particle volume 1/sum_j W_ij), a (m/s^2), vth (m^3, rest
-                volume m / rho0 for conduction), kth (W/(m K), 0 when insulated).
+                vol (m^3, particle volume 1/sum_j W_ij), a (m/s^2), kth (W/(m K),
+                0 when insulated), contact (1 for air next to other kinds this step).
 All fields use SOA layout, so a pass that reads only x streams only x.
 """
 
@@ -35,12 +37,12 @@ FLAG_INSULATED = 2
 
 ModelT = ti.types.struct(m=ti.f32, kind=ti.i32, obj=ti.i32, flags=ti.i32, body=ti.i32,
                          r0=ti.math.vec3)
-StateT = ti.types.struct(x=ti.math.vec3, v=ti.math.vec3, h=ti.f32, T=ti.f32)
+StateT = ti.types.struct(x=ti.math.vec3, v=ti.math.vec3, h=ti.f32, T=ti.f32, tc=ti.f32)
 
 #: Bytes per particle: model + state, their sort scratch, scratch fields, grid
 #: key/slot, the boundary flag and a neighbour list of MAX_NEIGHBORS (64) entries.
 #: Rigid ice adds two i32 labels per particle (connected components).
-BYTES_PER_PARTICLE = 2 * 32 + 2 * 32 + (4 + 4 + 4 + 12 + 8) + 8 + 4 + 4 * 65 + 8
+BYTES_PER_PARTICLE = 2 * 32 + 2 * 36 + (4 + 4 + 4 + 12 + 8) + 8 + 4 + 4 * 65 + 8
 
 
 @dataclass
@@ -51,7 +53,8 @@ class ParticleArrays:
     kind: (N,) int32 KIND_*; obj: (N,) int32 object index or -1;
     h: (N,) float32 J/kg specific enthalpy; T: (N,) float32 degC (consistent with h);
     flags: (N,) int32 FLAG_*; body: (N,) int32 rigid-body label, default the object
-    index for ice and -1 otherwise (the rigid stage turns labels into bodies).
+    index for ice and -1 otherwise (the rigid stage turns labels into bodies);
+    tc: (N,) float32 s, contact age of air (0 by default).
     """
 
     x: np.ndarray
@@ -63,9 +66,12 @@ class ParticleArrays:
     T: np.ndarray = None
     flags: np.ndarray = None
     body: np.ndarray = None
+    tc: np.ndarray = None
 
     def __post_init__(self):
         n = self.n
+        if self.tc is None:
+            self.tc = np.zeros(n, np.float32)
         if self.h is None:
             self.h = np.zeros(n, np.float32)
         if self.T is None:
@@ -96,7 +102,7 @@ class Particles:
         self.p = ti.field(ti.f32, n)
         self.vol = ti.field(ti.f32, n)
         self.a = ti.Vector.field(3, ti.f32, n)
-        self.vth = ti.field(ti.f32, n)   # rest volume m / rho0 (m^3), for conduction
+        self.contact = ti.field(ti.i32, n)   # air next to other kinds this step (0/1)
         self.kth = ti.field(ti.f32, n)   # conductivity, 0 if insulated (W/(m K))
         self.load(arrays)
 
@@ -111,6 +117,7 @@ class Particles:
         self.model.r0.from_numpy(np.zeros((arrays.n, 3), np.float32))
         self.state.h.from_numpy(np.ascontiguousarray(arrays.h, dtype=np.float32))
         self.state.T.from_numpy(np.ascontiguousarray(arrays.T, dtype=np.float32))
+        self.state.tc.from_numpy(np.ascontiguousarray(arrays.tc, dtype=np.float32))
 
     @property
     def reordered(self):

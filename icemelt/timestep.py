@@ -3,7 +3,7 @@
 The step is the smallest of: the CFL limit cfl s / (c0 + v_max), the force limit
 0.25 sqrt(s / a_max), the viscous limit 0.125 s^2 / nu_max, the heat-diffusion
 limit HEAT_DT_COEFF s^2 / alpha and ``time.max_dt``, with s the spacing (=
-smoothing length) and alpha the largest pair diffusivity times heat.time_scale;
+smoothing length) and alpha the largest pair diffusivity (ice's raised by heat.melt_speedup);
 the contact springs of rigid ice (0.1 sqrt(m_p / k)) bound the rigid stage's sub-steps
 only (:mod:`icemelt.rigid.substeps`), not the step.
 """

@@ -8,11 +8,10 @@ description: >
   room, whose walls are held at 30 degC, and a heater on the right blows 70 degC air
   at the sculpture. The ice is a rigid body: thin parts melt first, and when the arms
   are gone the sculpture tips forward onto the front support and its feet slide back
-  off the hind one (docs/validation.md). Visual settings, not physical ones: heat
-  flows 8000 times faster than the air moves (6 s of motion show about 13 hours of
-  melting), and the air conducts like well-mixed air near a surface (0.25 W/(m K), a
-  natural-convection coefficient of about 12 W/(m^2 K) at this spacing) and holds
-  heat like a large room (1e6 J/(kg K)).
+  off the hind one (docs/validation.md). The air is physical (density, heat capacity,
+  conductivity, with the boundary-layer model of docs/model.md); the one visual
+  setting is heat.melt_speedup: the ice needs 10^4 times less energy to warm and melt
+  than real ice, so 6 s of air motion show hours of melting.
 domain:
   lo: [-0.45, -0.2, 0.0]
   hi: [0.45, 0.2, 0.56]
@@ -22,16 +21,10 @@ time:
   duration: 6.0
   fps: 30
 heat:
-  time_scale: 8000.0
+  melt_speedup: 10000.0
 air:
   enabled: true
   temperature: 30.0
-materials:
-  air:
-    density: 1.293
-    viscosity: 1.7e-5
-    conductivity: 0.25
-    heat_capacity: 1.0e6
 objects:
   - name: dinosaur
     kind: ice

@@ -14,7 +14,7 @@ time:
   duration: 3.0
   fps: 30
 heat:
-  time_scale: 2000.0
+  melt_speedup: 2000.0
 air:
   enabled: true
   temperature: 20.0

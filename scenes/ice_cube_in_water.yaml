@@ -15,7 +15,7 @@ time:
   duration: 3.0
   fps: 30
 heat:
-  time_scale: 500.0
+  melt_speedup: 500.0
 air:
   enabled: true
   temperature: 20.0

@@ -2,10 +2,10 @@
 name: ice_cube_warm_air
 description: >
   A 12 cm ice cube at -5 degC on a stone slab held at 0 degC, in air at 30 degC whose
-  walls are held at 30 degC. The same visual heat settings as the dinosaur: heat flows
-  10^4 times faster than the air moves, air conducts like well-mixed air near a
-  surface (0.25 W/(m K)) and holds heat like a large room. Edges and corners melt
-  first; melt water runs down onto the slab. The cube stays in place while it melts.
+  walls are held at 30 degC. The air is physical; the ice needs 10^4 times less
+  energy to warm and melt than real ice (heat.melt_speedup), so a few seconds show
+  hours of melting. Cold air flows down its sides; edges and corners melt first; melt
+  water runs down onto the slab. The cube stays in place while it melts.
 domain:
   lo: [0.0, 0.0, 0.0]
   hi: [0.4, 0.4, 0.4]
@@ -15,12 +15,10 @@ time:
   duration: 4.0
   fps: 30
 heat:
-  time_scale: 10000.0
+  melt_speedup: 10000.0
 air:
   enabled: true
   temperature: 30.0
-materials:
-  air: {density: 1.293, viscosity: 1.7e-5, conductivity: 0.25, heat_capacity: 1.0e6}
 objects:
   - name: cube
     kind: ice

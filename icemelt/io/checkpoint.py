@@ -79,7 +79,7 @@ def read_checkpoint(path) -> Dict:
 
 #: Per-particle arrays: name -> (trailing shape, "f" float or "i" integer, lowest value).
 _PER_PARTICLE = {"x": ((3,), "f", None), "v": ((3,), "f", None), "h": ((), "f", None),
-                 "T": ((), "f", None), "m": ((), "f", 0.0), "kind": ((), "i", 0),
+                 "T": ((), "f", None), "tc": ((), "f", 0.0), "m": ((), "f", 0.0), "kind": ((), "i", 0),
                  "obj": ((), "i", -1), "flags": ((), "i", 0), "body": ((), "i", -1)}
 #: Scalars: name -> ("f" float or "i" integer, lowest value, whether the lowest is excluded).
 _SCALARS = {"time": ("f", 0.0, False), "frame": ("i", 0, False), "steps": ("i", 0, False),

@@ -14,14 +14,27 @@ Temperature = Annotated[StrictFloat, Field(ge=-273.15, le=5000, allow_inf_nan=Fa
 class Heat(Strict):
     """Conduction between particles of every kind and the ice/water phase change."""
 
+    @model_validator(mode="before")
+    @classmethod
+    def _retired_keys(cls, data):
+        if isinstance(data, dict) and "time_scale" in data:
+            raise ValueError(
+                "time_scale was retired (it sped up every heat flow but not the air's motion, "
+                "so moving air carried no heat): use melt_speedup instead, which divides the "
+                "ice's latent heat and heat capacity and leaves the air physical; "
+                "docs/model.md, 'Melt speed-up'")
+        return data
+
     enabled: bool = Field(True, description="conduct heat and melt (false: temperatures stay as set)")
     latent_heat: Positive(1e8) = Field(334_000.0, description="latent heat of fusion of ice (J/kg)")
     melting_point: Annotated[StrictFloat, Field(ge=-100, le=100)] = Field(
         0.0, description="melting temperature of ice (degC)")
     refreezing: bool = Field(False, description="water that has given up all its latent heat turns back into ice")
-    time_scale: Annotated[StrictFloat, Field(ge=1.0, le=1e7)] = Field(
-        1.0, description="heat flows this many times faster than the flow moves (-): 1 is physical; "
-        "larger values show hours of melting in seconds of motion (visual effects)")
+    melt_speedup: Annotated[StrictFloat, Field(ge=1.0, le=1e7)] = Field(
+        1.0, description="the ice needs this many times less energy to warm and melt: its latent "
+        "heat and heat capacity are divided by it, so it melts about this many times faster "
+        "while conduction, the air's motion and every other material stay physical (-): 1 is "
+        "physical; larger values show hours of melting in seconds (a visual setting)")
     max_dt: Positive(MAX_DURATION) = Field(1e4, description="largest step when only heat runs (sph.frozen) (s); "
                                   "otherwise time.max_dt applies")
 
@@ -44,6 +57,11 @@ class Air(Strict):
         "(m/s^2 degC); 0 switches it off")
     buoyancy_t_max: Temperature = Field(
         200.0, description="eq. (6): T_max, the highest temperature the model expects (degC)")
+    interface: Literal["penetration", "resolved"] = Field(
+        "penetration", description="heat exchange of air with ice, water and solids: "
+        "'penetration' models the thermal boundary layer the particle spacing cannot resolve "
+        "(Higbie's penetration theory over each air particle's contact time, docs/model.md); "
+        "'resolved' conducts with the air's conductivity alone")
 
 
 class EmitterBox(Strict):

@@ -74,6 +74,12 @@ class SPHParams:
         return self.sound_speed ** 2
 
     @property
+    def up(self) -> Tuple[float, float, float]:
+        """Unit vector against gravity; zero without gravity (eq. 6 then acts nowhere)."""
+        norm = sum(c * c for c in self.gravity) ** 0.5
+        return tuple(-c / norm for c in self.gravity) if norm > 0 else (0.0, 0.0, 0.0)
+
+    @property
     def lattice_volume(self) -> float:
         """Volume of a boundary particle, 1/delta on a full lattice (m^3)."""
         return self.spacing ** 3
@@ -227,6 +233,7 @@ class WCSPH:
         its mass, plus gravity (the rigid stage sums m a per body)."""
         self.guard.stats[A2_FLUID] = 0
         g = ti.Vector(ti.static(self.prm.gravity))
+        up = ti.Vector(ti.static(self.prm.up))
         for i in range(n):
             kind = self.P.model.kind[i]
             a = ti.Vector([0.0, 0.0, 0.0])
@@ -240,8 +247,8 @@ class WCSPH:
                 self.grid.for_each_neighbor(i, self.P.state.x, self._force_task, acc)
                 a = acc.f / self.P.model.m[i] + g
                 if ti.static(self.prm.buoyancy_sigma > 0.0):
-                    if kind == KIND_AIR:  # eq. (6), against gravity
-                        a -= g.normalized() * buoyancy_acceleration(
+                    if kind == KIND_AIR:  # eq. (6), against gravity (none without it)
+                        a += up * buoyancy_acceleration(
                             self.P.state.T[i], self.prm.buoyancy_sigma, self.prm.buoyancy_t_max)
                 self.guard.max_bits(A2_FLUID, a.dot(a))
             elif ti.static(self.prm.rigid):

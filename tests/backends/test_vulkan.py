@@ -61,7 +61,7 @@ FULL_SCRIPT = textwrap.dedent("""
                           "primitive": {"type": "box", "size": [0.08, 0.08, 0.08]},
                           "position": [0.1, 0.1, 0.13]}],
              "air": {"enabled": True, "temperature": 40.0, "buoyancy_sigma": 5.0},
-             "heat": {"time_scale": 50000.0}, "rigid": {"enabled": True},
+             "heat": {"melt_speedup": 50000.0}, "rigid": {"enabled": True},
              "sph": {"artificial_viscosity": 0.2}, "time": {"fps": 100}}
     sim = Simulation(scene_from_dict(scene))
     for _ in range(2):

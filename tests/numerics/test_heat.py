@@ -89,16 +89,16 @@ def _neumann_lambda(ste):
     return brentq(lambda l: l * np.exp(l * l) * erf(l) - ste / np.sqrt(np.pi), 1e-6, 5.0)
 
 
-def test_stefan_melt_front():
-    """One-phase Stefan problem: ice at 0 degC, wall at 50 degC: the melt front within
-    5% of s(t) = 2 lambda sqrt(alpha_l t) at two times (particles held still)."""
+def _stefan_front(ice_density):
+    """Melted thickness of ice (m, in the ice's frame: melted mass / (rho_ice A)) against
+    the Neumann solution at two times, ice at 0 degC, a wall at 50 degC, particles held
+    still; returns [(front, exact), ...]."""
     s, n_wall, n_ice, W = 0.005, 3, 16, 0.04
     L = (n_wall + n_ice) * s
     lo, hi = [0, 0, 0], [L, W, W]
     T_w, latent = 50.0, 334000.0
-    # equal densities (the Neumann solution assumes them); a wall that conducts so well
-    # that its temperature sits on its face
-    ice = {"density": WATER["density"], "conductivity": 2.18, "heat_capacity": 2050.0}
+    # a wall that conducts so well that its temperature sits on its face
+    ice = {"density": ice_density, "conductivity": 2.18, "heat_capacity": 2050.0}
     solid = {"density": 1e4, "conductivity": 1000.0, "heat_capacity": 1e6}
     loaded = scene_from_dict({
         "domain": {"lo": lo, "hi": hi}, "spacing": s, "sph": {"frozen": True},
@@ -110,9 +110,13 @@ def test_stefan_melt_front():
             {"kind": "ice", "temperature": 0.0, "primitive": {"type": "box", "size": [n_ice * s, W, W]},
              "position": [n_wall * s + n_ice * s / 2, W / 2, W / 2]}]})
     sim = Simulation(loaded)
-    alpha = WATER["conductivity"] / (WATER["density"] * WATER["heat_capacity"])
+    # Held still, melt water keeps the ice's lattice: its density is the ice's, and the
+    # Stefan condition rho_ice L dX/dt = k dT/dx with rho_ice c_l dT/dt = k T'' gives
+    # X = 2 lambda sqrt(k t / (rho_ice c_l)), lambda of St = c_l dT / L (docs/validation.md)
+    alpha = WATER["conductivity"] / (ice_density * WATER["heat_capacity"])
     lam = _neumann_lambda(WATER["heat_capacity"] * T_w / latent)
     face = n_wall * s
+    out = []
     for front_target in (6 * s, 12 * s):
         t = (front_target / (2 * lam)) ** 2 / alpha
         _run_until(sim, t)
@@ -121,15 +125,34 @@ def test_stefan_melt_front():
         n_cols = m.sum() / n_ice
         # melted volume per column: whole water particles plus the melted share of ice
         share = np.where(p["kind"][m] == KIND_WATER, 1.0, np.clip(p["h"][m] / latent, 0.0, 1.0))
-        front = share.sum() / n_cols * s
-        exact = 2 * lam * np.sqrt(alpha * sim.time)
+        out.append((share.sum() / n_cols * s, 2 * lam * np.sqrt(alpha * sim.time)))
+    return out
+
+
+def test_stefan_melt_front():
+    """One-phase Stefan problem at equal densities: the melt front within 5% of
+    X = 2 lambda sqrt(alpha_l t) at two times."""
+    for front, exact in _stefan_front(WATER["density"]):
         assert abs(front / exact - 1.0) < 0.05, (front, exact)
+
+
+def test_stefan_melt_front_real_densities():
+    """The same with ice at 916.7 kg/m^3 and water at 999.84: melt water held on the
+    ice's lattice conducts through the volume it fills (s^3) and holds the heat of its
+    mass, so the front is sqrt(999.84 / 916.7) = 1.044 times the equal-density one; within
+    4% of that (+3.0% and +0.05% at the two times), and more than 2% ahead of the equal-density front (a melt particle given
+    the water's rest volume m / rho_water, 0.917 s^3, fell 3-5% behind it)."""
+    rho_ice = 916.7
+    lag = math.sqrt(rho_ice / WATER["density"])
+    for front, exact in _stefan_front(rho_ice):
+        assert abs(front / exact - 1.0) < 0.04, (front, exact)
+        assert front > 1.02 * exact * lag, (front, exact * lag)
 
 
 def test_isolated_box_conserves_energy_and_mass_while_melting():
     loaded = scene_from_dict({
         "domain": {"lo": [0, 0, 0], "hi": [0.2, 0.2, 0.2]}, "spacing": 0.02,
-        "heat": {"time_scale": 20000.0},
+        "heat": {"melt_speedup": 20000.0},
         "objects": [{"kind": "ice", "temperature": -5.0, "primitive": {"type": "box", "size": [0.08, 0.08, 0.08]},
                      "position": [0.1, 0.1, 0.06]}],
         "water_blocks": [{"lo": [0, 0, 0], "hi": [0.2, 0.2, 0.12], "temperature": 30.0}]})
@@ -189,15 +212,17 @@ def test_emitter_heats_where_it_points():
 
 
 def test_ice_cube_in_warm_air_melts_monotonically():
-    """Air at 60 degC around an ice cube at 0 degC (heat 10^4 times faster than the flow).
-    The air holds little heat (rho c = 1.2 kJ/(m^3 K)): the domain's air can melt about
-    1% of the cube, so the check is on the sign and order of the change."""
+    """Air at 60 degC around an ice cube at 0 degC that needs 10^4 times less energy to
+    melt (heat.melt_speedup). The air pays for it: what it loses (its physical mass
+    times its physical heat capacity times its mean cooling) is the latent heat of the
+    melt, L / melt_speedup per kilogram (the melt water, fresh at 0 degC, has hardly
+    warmed)."""
     cube = {"kind": "ice", "temperature": 0.0, "primitive": {"type": "box", "size": [0.08, 0.08, 0.08]},
             "position": [0.15, 0.15, 0.06]}
     loaded = _air_scene([cube], size=(0.3, 0.3, 0.3))
     data = loaded.scene.model_dump()
     data["air"]["temperature"] = 60.0
-    data["heat"]["time_scale"] = 1e4
+    data["heat"]["melt_speedup"] = 1e4
     sim = Simulation(scene_from_dict(data))
     d0 = sim.diagnostics()
     melted, t_air = [], []
@@ -207,22 +232,25 @@ def test_ice_cube_in_warm_air_melts_monotonically():
         melted.append(d["melted_fraction"])
         t_air.append(d["mean_temperature"]["air"])
     assert all(b > a for a, b in zip(melted, melted[1:])), melted
-    assert 0.001 < melted[-1] < 0.05, melted
-    assert t_air[-1] < 60.0  # the air paid for it
+    assert melted[-1] > 0.05, melted
+    air = data["materials"]["air"]
+    paid = d["mass"]["air"] * air["heat_capacity"] * (60.0 - t_air[-1])
+    latent = melted[-1] * d0["mass"]["ice"] * data["heat"]["latent_heat"] / 1e4
+    assert abs(paid / latent - 1.0) < 0.01, (paid, latent)
     # energy bookkeeping: the heat the air lost went into the ice
     d1 = sim.diagnostics()
     assert abs(d1["thermal_energy"] / d0["thermal_energy"] - 1.0) < 1e-4
 
 
 def test_power_emitter_energy_budget_and_schedule():
-    """A 5 W emitter inside air, on for the first 0.05 s of 0.1 s: the thermal energy
-    grows by P t time_scale (the region holds only air), and not after it switches off."""
-    P, scale = 5.0, 10.0
+    """A 50 W emitter inside air, on for the first 0.05 s of 0.1 s: the thermal energy
+    grows by P t (the region holds only air), and not after it switches off."""
+    P = 50.0
     gun = {"region": {"type": "sphere", "center": [0.1, 0.1, 0.1], "radius": 0.05},
            "power": P, "schedule": [[0.0, 0.05]]}
     loaded = scene_from_dict({
         "domain": {"lo": [0, 0, 0], "hi": [0.2, 0.2, 0.2]}, "spacing": 0.02, "gravity": [0, 0, 0],
-        "heat": {"time_scale": scale}, "air": {"enabled": True, "temperature": 20.0},
+        "air": {"enabled": True, "temperature": 20.0},
         "emitters": [gun]})
     sim = Simulation(loaded)
     e0 = sim.diagnostics()["thermal_energy"]
@@ -230,5 +258,5 @@ def test_power_emitter_energy_budget_and_schedule():
     e1 = sim.diagnostics()["thermal_energy"]
     _run_until(sim, 0.1)
     e2 = sim.diagnostics()["thermal_energy"]
-    assert (e1 - e0) == pytest.approx(P * 0.05 * scale, rel=1e-3)
+    assert (e1 - e0) == pytest.approx(P * 0.05, rel=1e-3)
     assert abs(e2 - e1) < 1e-4 * abs(e1 - e0)

@@ -28,7 +28,7 @@ name: warm
 domain: {lo: [0, 0, 0], hi: [0.2, 0.2, 0.2], wall_temperature: 30.0}
 spacing: 0.04
 time: {frames: 4, fps: 30}
-heat: {time_scale: 10000.0}
+heat: {melt_speedup: 10000.0}
 air: {enabled: true, temperature: 30.0}
 materials:
   air: {density: 1.293, viscosity: 1.7e-5, conductivity: 0.25, heat_capacity: 1.0e6}

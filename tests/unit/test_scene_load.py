@@ -67,6 +67,7 @@ BAD_CASES = [
     ("duplicate_key.yaml", "line 3: spacing", "duplicate key (first given on line 1)"),
     ("duplicate_nested_key.yaml", "line 4: time.fps", "duplicate key (first given on line 2)"),
     ("fps_zero.yaml", "time.fps", "must be > 0 (got 0)"),
+    ("heat_time_scale_retired.yaml", "heat", "time_scale was retired"),
     ("frames_negative.yaml", "time.frames", "must be >= 1 (got -5)"),
     ("frames_fraction.yaml", "time.frames", "expected a whole number, got 2.5"),
     ("gravity_string.yaml", "gravity", "expected a list of 3 numbers, got '0 0 -9.81'"),

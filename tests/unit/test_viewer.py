@@ -20,7 +20,7 @@ name: warm
 domain: {lo: [0, 0, 0], hi: [0.2, 0.2, 0.2], wall_temperature: 30.0}
 spacing: 0.04
 time: {frames: 4, fps: 30}
-heat: {time_scale: 10000.0}
+heat: {melt_speedup: 10000.0}
 air: {enabled: true, temperature: 30.0}
 objects:
   - {kind: ice, primitive: {type: box, size: [0.08, 0.08, 0.08]}, position: [0.1, 0.1, 0.06],
