@@ -44,7 +44,7 @@ from icemelt.sph.viscosity import pair_mean_viscous_force
 from icemelt.state import KIND_AIR, KIND_ICE, KIND_SOLID, KIND_WATER
 from icemelt.sph.air import air_rest_density, buoyancy_acceleration
 
-WallAcc = ti.types.struct(w=ti.f32, pw=ti.f32, rw=ti.math.vec3)
+WallAcc = ti.types.struct(w=ti.f32, pw=ti.f32, rw=ti.math.vec3, bw=ti.f32)
 ForceAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, p=ti.f32, vol=ti.f32, mu=ti.f32,
                           s_air=ti.f32)
 
@@ -164,6 +164,11 @@ class WCSPH:
                 acc.w += w
                 acc.pw += P.p[j] * w
                 acc.rw += (P.rho[j] * w) * r_vec
+                if ti.static(self.prm.buoyancy_sigma > 0.0):
+                    if P.model.kind[j] == KIND_AIR:  # eq. (6) is part of air's body force
+                        b = buoyancy_acceleration(P.state.T[j], self.prm.buoyancy_sigma,
+                                                  self.prm.buoyancy_t_max)
+                        acc.bw += (P.rho[j] * w * b) * r_vec.dot(ti.Vector(ti.static(self.prm.up)))
 
         self._density_task = density_task
         self._wall_pressure_task = wall_pressure_task
@@ -210,18 +215,23 @@ class WCSPH:
     def boundary_pressure(self, n: ti.i32):
         """Pressure of boundary particles extrapolated from the fluid (Adami et al. 2012).
 
-        p_b = (sum_f p_f W_bf + g . sum_f rho_f (x_b - x_f) W_bf) / sum_f W_bf
+        p_b = (sum_f p_f W_bf + sum_f rho_f f_f . (x_b - x_f) W_bf) / sum_f W_bf
+
+        with f_f the body force per mass on the fluid particle: g, plus eq. (6)'s lift
+        sigma / (T_max - T_f) against gravity on air (Adami's g - a_w is the fluid's body
+        force; with g alone a floor under air with eq. (6) held it up too hard and a
+        ceiling too little: the layers next to them rose at ~half the lift).
         """
         g = ti.Vector(ti.static(self.prm.gravity))
         for i in range(n):
             if self.active[i]:
                 self.active[i] = 0
-                acc = WallAcc(w=0.0, pw=0.0, rw=ti.Vector([0.0, 0.0, 0.0]))
+                acc = WallAcc(w=0.0, pw=0.0, rw=ti.Vector([0.0, 0.0, 0.0]), bw=0.0)
                 self.grid.scan(i, self.P.state.x, ti.static(self.prm.h),
                                self._wall_pressure_task, acc)
                 p = 0.0
                 if acc.w > 0.0:
-                    p = (acc.pw + g.dot(acc.rw)) / acc.w
+                    p = (acc.pw + g.dot(acc.rw) + acc.bw) / acc.w
                     if ti.static(self.prm.clamp_negative_pressure):
                         p = ti.max(p, 0.0)
                 self.P.p[i] = p
