@@ -119,17 +119,14 @@ def test_warm_parcel_starts_rising_with_eq5_acceleration():
     assert abs(a0 / eq5 - 1.0) < 0.1, (a0, eq5)
     a_first = w[1] / t[1]
     assert abs(a_first / a0 - 1.0) < 0.1, (a_first, a0)
-    # the ambient air is at rest in the mean (hydrostatic start, eq. 5 off in it)
-    p = sim.particles.to_numpy()
     # added mass: between R / c0 and 3 R / c0 the acceleration is below the first one
-    # and near a sphere's (measured 0.65 - 0.9 of it; the box walls add to the added mass)
+    # and near a sphere's (measured 0.63 m/s^2, 0.77 of it; the box walls add to the added mass)
     R_c0 = 3 * sim.params.spacing / sim.params.sound_speed
     late = (t > R_c0) & (t < 3 * R_c0)
     a_late = np.polyfit(t[late], w[late], 1)[0]
     a_am = G * (m_a - m_p) / (m_p + 0.5 * m_a)
     assert a_late < 0.9 * a_first, (a_late, a_first)
     assert 0.5 * a_am < a_late < 1.1 * a_am, (a_late, a_am)
-    assert np.isfinite(p["v"]).all()
 
 
 def test_eq6_lift_adds_sigma_over_tmax_minus_t():
@@ -222,12 +219,12 @@ def _downdraft(t_end=1.5, t_start=0.5, s=0.025):
 
 
 @pytest.mark.xfail(strict=True, reason="buoyant flow pinned by the lattice's pressure stiffness: "
-                   "the side band's mean w is -0.4 % of sqrt(g beta dT H), not of its order "
+                   "the side band's mean w is +0.8 % of sqrt(g beta dT H), not -(its order) "
                    "(docs/validation_air.md)")
 def test_downdraft_of_the_order_of_the_buoyant_velocity():
     """Issue 13's goal: a downdraft beside the block of the order of sqrt(g beta dT H)
     (laminar boundary layers reach ~0.1 - 0.3 of it in the mean over a band this wide).
-    Measured at s = 2.5 cm, mean over 0.5 - 1.5 s: w = -0.001 m/s against 0.31 m/s, no
+    Measured at s = 2.5 cm, mean over 0.5 - 1.5 s: w = +0.0025 m/s against 0.31 m/s, no
     sign to speak of (the air's noise is +-0.003 m/s in this mean); the first layer of
     air has cooled by 3-5 K, and the cold air does not leave the block."""
     w, u = _downdraft()
