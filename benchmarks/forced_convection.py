@@ -1,6 +1,6 @@
 """Forced convection: an ice sphere in a warm air stream against Ranz & Marshall 1952.
 
-    python benchmarks/forced_convection.py                       # the table of docs/validation_air.md
+    python benchmarks/forced_convection.py                       # the table of docs/validation.md
     python benchmarks/forced_convection.py --spacing 0.02 0.0125 0.01   # with the finest
     python benchmarks/forced_convection.py --spacing 0.02 --speeds 0.5 --cases forced
 

@@ -1,5 +1,5 @@
 """Air that moves and carries heat: buoyancy (eq. 5, 6), convection near ice and heaters,
-forced convection past an ice sphere (docs/validation_air.md, issue 13 items 2, 3)."""
+forced convection past an ice sphere (docs/validation.md, "Air that moves and carries heat")."""
 import math
 
 import numpy as np
@@ -171,12 +171,12 @@ def test_zero_gravity_with_eq6_stays_finite_and_still():
 #
 # Still air started at rest on the lattice holds buoyant motion back: a cubic lattice
 # under pressure resists shear (the pair term -(p_i + p_j) V_i V_j grad W pushes a
-# displaced particle back with a force ~ 2 p V_i sum_j V_j grad W_ij, docs/validation_air.md),
+# displaced particle back with a force ~ 2 p V_i sum_j V_j grad W_ij, docs/validation.md),
 # and the hydrostatic pressure of a 0.3 m column (~ rho g z) is far above the buoyant
 # stresses of a few kelvin (~ rho beta dT g s). A warm parcel that starts rising at the
 # right acceleration (above) stalls at ~0.05 m/s within 0.15 s, independent of the
 # viscosity and of c0; deeper in the column it stalls sooner. The convection
-# tests below measure what the model does now; the issue's goal (a downdraft of the
+# tests below measure what the model does now; the goal (a downdraft of the
 # order of sqrt(g beta dT H)) is the strict xfail.
 
 def _ice_block(s=0.025):
@@ -220,9 +220,9 @@ def _downdraft(t_end=1.5, t_start=0.5, s=0.025):
 
 @pytest.mark.xfail(strict=True, reason="buoyant flow pinned by the lattice's pressure stiffness: "
                    "the side band's mean w is +0.8 % of sqrt(g beta dT H), not -(its order) "
-                   "(docs/validation_air.md)")
+                   "(docs/validation.md)")
 def test_downdraft_of_the_order_of_the_buoyant_velocity():
-    """Issue 13's goal: a downdraft beside the block of the order of sqrt(g beta dT H)
+    """The goal: a downdraft beside the block of the order of sqrt(g beta dT H)
     (laminar boundary layers reach ~0.1 - 0.3 of it in the mean over a band this wide).
     Measured at s = 2.5 cm, mean over 0.5 - 1.5 s: w = +0.0025 m/s against 0.31 m/s, no
     sign to speak of (the air's noise is +-0.003 m/s in this mean); the first layer of
@@ -296,7 +296,7 @@ def test_forced_convection_orders_still_slow_fast_and_motion_off():
     is measured over each speed's window, as its transient conduction
     k (1/R + 1/sqrt(pi alpha t)) falls with time. Measured h (W/(m^2 K)) at s = 2.5 cm:
     still 5.5 / 3.8 (the two windows), 0.25 m/s 5.3, 0.5 m/s 7.4, frozen 5.5
-    (docs/validation_air.md has finer spacings and Ranz-Marshall)."""
+    (docs/validation.md has finer spacings and Ranz-Marshall)."""
     fast_w, slow_w = (0.2, 0.6), (0.4, 1.2)
     (h_fast,) = _sphere_h(0.5, [fast_w])
     (h_slow,) = _sphere_h(0.25, [slow_w])
