@@ -3,8 +3,9 @@ name: heat_gun
 description: >
   An emitter on the left heats the air in its nozzle to 150 degC and pushes it at
   3 m/s toward an ice block at -2 degC resting on the floor. Hot air has a lower rest
-  density (eq. 5) and rises as it goes. Heat flows 2000 times faster than the air
-  moves; the air holds its physical heat, so the jet cools where it meets the ice.
+  density (eq. 5) and rises as it goes. The ice needs 2000 times less energy
+  to melt than real ice (heat.melt_speedup); the air is physical, so the jet cools
+  where it meets the ice.
   The gun runs for the first 2 s of the 3 s. The block stays in place while it melts.
 domain:
   lo: [0.0, 0.0, 0.0]

@@ -4,8 +4,8 @@ description: >
   An 8 cm ice cube at -10 degC held in the middle of a tank of water at 25 degC with
   air above. Cold melt water is denser than the warm water around it only in a real
   fluid with a thermal expansion coefficient (not modelled for water): here it mixes
-  by conduction and the flow the melting sets up. Heat flows 500 times faster than the
-  water moves. The cube stays in place while it melts (floating comes with rigid
+  by conduction and the flow the melting sets up. The ice needs 500 times less energy
+  to warm and melt than real ice (heat.melt_speedup); water and air are physical. The cube stays in place while it melts (floating comes with rigid
   bodies).
 domain:
   lo: [0.0, 0.0, 0.0]
