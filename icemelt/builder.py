@@ -194,7 +194,9 @@ class ModelBuilder:
             buoyancy_sigma=float(scene.air.buoyancy_sigma),
             buoyancy_t_max=float(scene.air.buoyancy_t_max),
             gather_static=thermal.enabled or rigid_on(scene), rigid=rigid_on(scene),
-            air_force_scale=1.0 / float(scene.air.mass_scale))
+            air_force_scale=1.0 / float(scene.air.mass_scale),
+            air_reference_density=air_reference_density(scene),
+            air_reference_temperature=float(scene.air.temperature))
         rigid = rigid_params(scene, mats.rest_density[KIND_ICE] * s ** 3, params.box_lo,
                              params.box_hi) if rigid_on(scene) else None
         pad = wall_layers * s
@@ -328,6 +330,13 @@ def build_particles(loaded, mass_volume: float, wall_layers: int, meshes=None) -
     counts["solid"] -= counts["wall"]
     return BuiltScene(particles=arrays, lattice=lat, object_names=names, counts=counts,
                       n_wall=int(len(walls)))
+
+
+def air_reference_density(scene) -> float:
+    """rho_ref of the air's pressure split (icemelt.sph.wcsph): eq. (5)'s rest density at
+    the fill temperature, times air.mass_scale (kg/m^3)."""
+    rho = float(scene.materials.air.density) * float(scene.air.mass_scale)
+    return rho / (1.0 + float(scene.air.temperature) * float(scene.air.theta))
 
 
 def air_diffusivity(scene) -> float:

@@ -23,6 +23,24 @@ form yields grad p / 2: a hydrostatic column then settles at twice rho g H. We u
 the pair sum without the 1/2, f_i = -sum_j V_i V_j (p_i + p_j) grad W_ij, which is
 the consistent estimate and stays antisymmetric in i, j (momentum conserving).
 
+Air's pressure is its deviation from the hydrostatic pressure of reference air
+(``air_reference_density`` rho_ref, the rest density at the fill temperature
+``air.temperature``): with p = p_h + p', dp_h/dz = -rho_ref g, the air's momentum
+equation rho a = -grad p + rho g is exactly rho a = -grad p' + (rho - rho_ref) g (with
+eq. 6 on, g is the reference air's whole body force, its lift included). The
+pair term carries p' = c0^2 (rho - rho0(T)) (eq. 5), clipped where the absolute
+pressure p_h + p' would fall below zero (eq. 4; p_h is zero at the top of the domain),
+and the weight of the reference air, -rho_ref g / rho per unit mass, is carried
+analytically.
+Air at the reference temperature then starts in balance at its rest density, and the
+pressure the lattice of air sits under is p', not the room's hydrostatic pressure: the
+pair term's part -2 p_i V_i sum_j V_j grad W_ij, which pushes a displaced particle
+back toward its lattice site with a stiffness ~ p_i, held buoyant air still when p_i
+was rho g z (10-300 times the buoyant stresses; docs/validation.md). The same body
+force enters the boundary pressure below. (The split is the one of Boussinesq SPH,
+e.g. Szewc, Pozorski & Taniere 2011, without the Boussinesq approximation: density
+and rest density still follow eq. 5.)
+
 Heavy air (``air.mass_scale``, the paper's heavier air particles): air's pressure and
 artificial viscosity are mass_scale times their physical values, which is what keeps
 air from being crushed under water. Water and ice must not feel that: the pair forces
@@ -67,6 +85,9 @@ class SPHParams:
     gather_static: bool = False          # lists for ice/solid objects too (heat, rigid need them)
     rigid: bool = False                  # ice moves as rigid bodies (icemelt.rigid)
     air_force_scale: float = 1.0         # 1 / air.mass_scale: air's pair force on water, ice
+    air_reference_density: float = 0.0   # rho_ref of air's pressure split (kg/m^3, mass_scale
+                                         # included; 0: air's pressure is absolute)
+    air_reference_temperature: float = 0.0   # T_ref of the split, the fill temperature (degC)
 
     @property
     def stiffness(self) -> float:
@@ -105,6 +126,18 @@ class WCSPH:
         self.mat = materials
         self.guard = guard
         self.active = ti.field(ti.i32, particles.n)
+        # the reference air's hydrostatic pressure p_h = rho_ref |g| (top - x . up), zero
+        # at the highest point of the domain (module docstring)
+        gnorm = sum(c * c for c in params.gravity) ** 0.5
+        corners = [(a, b, c) for a in (params.box_lo[0], params.box_hi[0])
+                   for b in (params.box_lo[1], params.box_hi[1])
+                   for c in (params.box_lo[2], params.box_hi[2])]
+        self._top = max(sum(x * u for x, u in zip(cn, params.up)) for cn in corners)
+        # eq. (6)'s lift on the reference air (m/s^2), part of its body force
+        self._b_ref = 0.0
+        if params.buoyancy_sigma > 0 and params.air_reference_temperature < params.buoyancy_t_max:
+            self._b_ref = params.buoyancy_sigma / (params.buoyancy_t_max - params.air_reference_temperature)
+        self._p_ref_gradient = float(params.air_reference_density) * max(gnorm - self._b_ref, 0.0) if gnorm > 0 else 0.0
         self._make_tasks()
 
     def _make_tasks(self):
@@ -163,12 +196,16 @@ class WCSPH:
                 w = cubic(r2, h)
                 acc.w += w
                 acc.pw += P.p[j] * w
-                acc.rw += (P.rho[j] * w) * r_vec
+                rho_j = P.rho[j]
+                if P.model.kind[j] == KIND_AIR:   # air's body force is g (1 - rho_ref / rho)
+                    rho_j -= ti.static(self.prm.air_reference_density)
+                acc.rw += (rho_j * w) * r_vec
                 if ti.static(self.prm.buoyancy_sigma > 0.0):
                     if P.model.kind[j] == KIND_AIR:  # eq. (6) is part of air's body force
                         b = buoyancy_acceleration(P.state.T[j], self.prm.buoyancy_sigma,
                                                   self.prm.buoyancy_t_max)
-                        acc.bw += (P.rho[j] * w * b) * r_vec.dot(ti.Vector(ti.static(self.prm.up)))
+                        b_rho = P.rho[j] * b - ti.static(self.prm.air_reference_density * self._b_ref)
+                        acc.bw += (b_rho * w) * r_vec.dot(ti.Vector(ti.static(self.prm.up)))
 
         self._density_task = density_task
         self._wall_pressure_task = wall_pressure_task
@@ -182,6 +219,7 @@ class WCSPH:
     @ti.kernel
     def density_pressure(self, n: ti.i32):
         """rho, V and p of every particle (one pass over neighbours)."""
+        up = ti.Vector(ti.static(self.prm.up))
         for i in range(n):
             if ti.static(self._has_heat):
                 self.heat.prepare(i)
@@ -197,7 +235,10 @@ class WCSPH:
                 self.P.vol[i] = 1.0 / delta
                 if kind == KIND_AIR:  # eq. (5) rest density, eq. (4) clipped pressure
                     rho0 = air_rest_density(rho0, self.P.state.T[i], self.prm.air_theta)
-                    self.P.p[i] = linear_eos(rho, rho0, ti.static(self.prm.stiffness), True)
+                    # the absolute pressure p_h + p' is clipped at zero (module docstring)
+                    p_air = linear_eos(rho, rho0, ti.static(self.prm.stiffness), False)
+                    depth = ti.static(self._top) - self.P.state.x[i].dot(up)
+                    self.P.p[i] = ti.max(p_air, -ti.static(self._p_ref_gradient) * ti.max(depth, 0.0))
                 else:
                     self.P.p[i] = linear_eos(rho, rho0, ti.static(self.prm.stiffness),
                                              ti.static(self.prm.clamp_negative_pressure))
@@ -256,6 +297,9 @@ class WCSPH:
                                s_air=s_air)
                 self.grid.for_each_neighbor(i, self.P.state.x, self._force_task, acc)
                 a = acc.f / self.P.model.m[i] + g
+                if kind == KIND_AIR:   # the weight of the reference air is carried (docstring)
+                    f_ref = g + up * ti.static(self._b_ref)
+                    a -= f_ref * (ti.static(self.prm.air_reference_density) / self.P.rho[i])
                 if ti.static(self.prm.buoyancy_sigma > 0.0):
                     if kind == KIND_AIR:  # eq. (6), against gravity (none without it)
                         a += up * buoyancy_acceleration(
