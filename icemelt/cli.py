@@ -269,8 +269,11 @@ def cmd_export(args) -> int:
 
 def cmd_plot(args) -> int:
     from icemelt.io.plots import plot_run
+    from icemelt.io.slices import plot_air_slices
 
     files = plot_run(args.run_dir)
+    files += plot_air_slices(args.run_dir, frames=args.slice_frames, axis=args.slice_axis,
+                             at=args.slice_at)
     print(f"icemelt: {len(files)} plots in {Path(args.run_dir) / 'plots'}: "
           f"{', '.join(p.name for p in files)}")
     return EXIT_OK

@@ -53,6 +53,28 @@ def _export(text: str) -> List[str]:
     return list(dict.fromkeys(names))
 
 
+def _frame_list(text: str) -> List[int]:
+    try:
+        frames = [int(w) for w in text.split(",") if w.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"give comma-separated frame numbers such as 0,60,120, got {text!r}") from None
+    if not frames or any(not 0 <= f <= MAX_FRAMES for f in frames):
+        raise argparse.ArgumentTypeError(
+            f"give comma-separated frame numbers between 0 and {MAX_FRAMES}, got {text!r}")
+    return frames
+
+
+def _float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if value != value or value in (float("inf"), float("-inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
 def _interop(text: str) -> List[str]:
     names = [w.strip().lower() for w in text.split(",") if w.strip()]
     bad = [w for w in names if w not in INTEROP_EXPORTS]
@@ -151,8 +173,18 @@ def build_parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", parents=[common], help="plot a run's log.jsonl",
                           description="Write PNG plots of RUN_DIR/log.jsonl against simulated "
                           "time into RUN_DIR/plots/: melted fraction, thermal energy, mean "
-                          "temperature and particles per kind, wall time per stage.")
+                          "temperature and particles per kind, wall time per stage; and "
+                          "from particles/NNNNN.npz the air's temperature on a plane "
+                          "through the ice (air_slice_NNNNN.png).")
     plot.add_argument("run_dir", metavar="RUN_DIR", help="run folder written by icemelt run")
+    plot.add_argument("--slice-frames", type=_frame_list, metavar="F[,F]", default=None,
+                      help="frames of the air-temperature slices, the nearest particle file "
+                      "to each (default: 4 spread over the run)")
+    plot.add_argument("--slice-axis", choices=("x", "y", "z"), default="y",
+                      help="the slice plane's normal (default: y, an x-z plane)")
+    plot.add_argument("--slice-at", type=_float, metavar="VALUE", default=None,
+                      help="the plane's position along --slice-axis in m (default: through "
+                      "the centre of the ice)")
 
     bench = sub.add_parser("bench", parents=[common], help="print throughput figures",
                            description="Time the full solver step on dam-break tanks of "
