@@ -13,18 +13,18 @@ description: >
   setting is heat.melt_speedup: the ice needs 10^4 times less energy to warm and melt
   than real ice, so 6 s of air motion show hours of melting.
 domain:
-  lo: [-0.45, -0.2, 0.0]
-  hi: [0.45, 0.2, 0.56]
-  wall_temperature: 30.0
-spacing: 0.02
+  lo: [-0.44, -0.15, 0.0]
+  hi: [0.44, 0.15, 0.55]
+  wall_temperature: 15.0
+spacing: 0.013
 time:
-  duration: 6.0
+  duration: 4.0
   fps: 30
 heat:
-  melt_speedup: 10000.0
+  melt_speedup: 30000.0
 air:
   enabled: true
-  temperature: 30.0
+  temperature: 15.0
 objects:
   - name: dinosaur
     kind: ice
@@ -45,9 +45,9 @@ objects:
     fixed_temperature: true
 emitters:
   - name: heater
-    region: {type: box, lo: [0.34, -0.08, 0.12], hi: [0.42, 0.08, 0.3]}
+    region: {type: box, lo: [0.19, -0.1, 0.2], hi: [0.36, 0.1, 0.44]}
     temperature: 70.0
-    velocity: [-0.8, 0.0, 0.1]
+    velocity: [-0.6, 0.0, 0.0]
     relax_time: 0.05
 rigid:
   enabled: true
