@@ -3,15 +3,17 @@
 name: dinosaur
 description: >
   An ice dinosaur (scenes/meshes/dinosaur.obj, made by make_dinosaur.py) standing on
-  a support under its feet and leaning forward on its thin arms, which rest on a
-  second support; both supports are held at 0 degC. Warm air (30 degC) fills the
-  room, whose walls are held at 30 degC, and a heater on the right blows 70 degC air
-  at the sculpture. The ice is a rigid body: thin parts melt first, and when the arms
-  are gone the sculpture tips forward onto the front support and its feet slide back
-  off the hind one (docs/validation.md). The air is physical (density, heat capacity,
-  conductivity, with the boundary-layer model of docs/model.md); the one visual
-  setting is heat.melt_speedup: the ice needs 10^4 times less energy to warm and melt
-  than real ice, so 6 s of air motion show hours of melting.
+  a support under its feet and leaning forward on its arms, which rest on a second
+  support; both supports are held at 0 degC. Air at 15 degC fills the room, whose
+  walls are held at 15 degC, and a heater in front of the sculpture keeps the air over
+  its chest, neck and head at 70 degC and blows it at the ice. The ice is a rigid
+  body: thin parts melt first, the half facing the heater faster than the far half,
+  and when the arms are gone it loses its balance (docs/validation.md). The air is
+  physical (density, heat capacity, conductivity, with the boundary-layer model of
+  docs/model.md); the one visual setting is heat.melt_speedup: the ice needs 3 x 10^4
+  times less energy to warm and melt than real ice, so 4 s of air motion show about
+  a day and a half of melting. Spacing 1.3 cm: 5 109 ice particles, the arms four
+  and five across.
 domain:
   lo: [-0.44, -0.15, 0.0]
   hi: [0.44, 0.15, 0.55]
