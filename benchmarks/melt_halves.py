@@ -5,9 +5,9 @@
 The ice is split by the plane through its initial centre normal to --axis (x: the
 heater of scenes/dinosaur.yaml stands on the high-x side). Per particle file it prints
 the melted fraction of each half (icemelt.io.melt.melted_halves) and their ratio, the
-ratio of the rates since the first printed frame after the start-up transient
-(--from), and how far the largest body's centre of mass has moved: the halves are
-measured where the ice is now, so only frames before it moves count.
+ratio of the rates since the frame --from (after the start-up transient), and how far
+the largest body's centre of mass has shifted (melting moves it too): the halves are
+measured where the ice is now, so only frames before the ice moves count.
 """
 import argparse
 import json
@@ -37,7 +37,7 @@ def main() -> None:
     c0 = moved.get(min(moved)) if moved else None
     base = None
     print(f"{'frame':>5} {'t (s)':>6} {'low':>6} {'high':>6} {'high/low':>8} "
-          f"{'rate ratio':>10} {'moved (mm)':>10}")
+          f"{'rate ratio':>10} {'CoM shift (mm)':>14}")
     for f in particle_frames(root):
         if f % args.every and f != args.start:
             continue
@@ -50,7 +50,7 @@ def main() -> None:
              else float("nan"))
         t = float(np.load(root / "particles" / f"{f:05d}.npz")["time"])
         print(f"{f:5d} {t:6.2f} {r['low']:6.3f} {r['high']:6.3f} {r['high'] / max(r['low'], 1e-9):8.2f} "
-              f"{rate:10.2f} {d:10.1f}")
+              f"{rate:10.2f} {d:14.1f}")
 
 
 if __name__ == "__main__":
