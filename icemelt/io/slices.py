@@ -5,8 +5,10 @@ the particles of ``particles/NNNNN.npz`` whose distance to the plane ``axis = at
 at most ``half_width`` (default 0.75 spacing: the lattice layer on the plane, and air
 that has moved a little off it) are binned on a square grid of one spacing over the domain's other two axes.
 A cell whose particles are mostly air shows their mean temperature (degC, one colour
-scale for all frames of a call, with a colour bar); a cell that is mostly ice, solid
-or water is drawn in that kind's neutral colour; an empty cell is left white. The
+scale for all frames of a call, with a colour bar, white at the room's temperature, the
+median of the air drawn: colder air blue, warmer red); a cell that is mostly ice, solid
+or water is drawn in that kind's neutral colour (grey, brown, teal); an empty cell is
+pale yellow. The
 default plane is ``y`` through the ice's centre in the first particle file, so the
 cold air running down the ice and the heater's jet both cross it.
 """
@@ -29,8 +31,10 @@ AXES = "xyz"
 #: Frames drawn when none are asked for: this many, spread evenly over the run.
 DEFAULT_SLICES = 4
 #: Colours (RGB, 0..1) of the cells that are not air.
-KIND_RGB = {"ice": (0.80, 0.84, 0.88), "solid": (0.45, 0.42, 0.40), "water": (0.55, 0.70, 0.90)}
-COLORMAP = "inferno"
+KIND_RGB = {"ice": (0.72, 0.72, 0.72), "solid": (0.40, 0.36, 0.33), "water": (0.30, 0.75, 0.75)}
+EMPTY_RGB = (1.0, 1.0, 0.85)
+#: A diverging map: air colder than the room blue, warmer red, the room's own air white-ish.
+COLORMAP = "RdBu_r"
 _NPZ = re.compile(r"^(\d{5,})\.npz$")
 
 
@@ -94,26 +98,36 @@ def bin_slice(x: np.ndarray, kind: np.ndarray, temperature: np.ndarray, axis: in
                     u_edges=edges[0], v_edges=edges[1], axes=(iu, iv), axis=axis, at=float(at))
 
 
-def slice_rgb(s: AirSlice, vmin: float, vmax: float) -> np.ndarray:
-    """(nv, nu, 3) float RGB of a slice, row 0 at the bottom: air through COLORMAP on
-    ``vmin`` .. ``vmax`` (degC), other kinds in KIND_RGB, empty cells white."""
+def temperature_norm(vmin: float, vmax: float, vcenter: Optional[float] = None):
+    """The colour scale: ``vmin`` .. ``vmax`` (degC) onto 0 .. 1, linear on either side of
+    ``vcenter`` (at 0.5; default the midpoint, one straight line)."""
+    from matplotlib.colors import Normalize, TwoSlopeNorm
+
+    vmax = max(vmax, vmin + 1e-6)
+    if vcenter is None or not vmin < vcenter < vmax:
+        return Normalize(vmin, vmax, clip=True)
+    return TwoSlopeNorm(vcenter, vmin, vmax)
+
+
+def slice_rgb(s: AirSlice, norm) -> np.ndarray:
+    """(nv, nu, 3) float RGB of a slice, row 0 at the bottom: air through COLORMAP with
+    ``norm`` (:func:`temperature_norm`), other kinds in KIND_RGB, empty cells grey-white."""
     from matplotlib import colormaps
 
     cmap = colormaps[COLORMAP]
-    rgb = np.ones(s.kind.shape + (3,))
+    rgb = np.full(s.kind.shape + (3,), EMPTY_RGB)
     air = ~np.isnan(s.temperature)
-    span = max(vmax - vmin, 1e-12)
-    rgb[air] = cmap(np.clip((s.temperature[air] - vmin) / span, 0.0, 1.0))[:, :3]
+    rgb[air] = cmap(np.clip(np.asarray(norm(s.temperature[air])), 0.0, 1.0))[:, :3]
     for name, colour in KIND_RGB.items():
         rgb[s.kind == KIND_NAMES.index(name)] = colour
     return rgb
 
 
-def slice_figure(s: AirSlice, vmin: float, vmax: float, title: str):
+def slice_figure(s: AirSlice, vmin: float, vmax: float, title: str,
+                 vcenter: Optional[float] = None):
     """A matplotlib Figure of the slice (cells as an image in data coordinates, m) with a
-    colour bar of the air's temperature; returns (figure, axes)."""
+    colour bar of the air's temperature (:func:`temperature_norm`); returns (figure, axes)."""
     from matplotlib.cm import ScalarMappable
-    from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
@@ -122,12 +136,13 @@ def slice_figure(s: AirSlice, vmin: float, vmax: float, title: str):
     fig = Figure(figsize=(SIZE_PX[0] / DPI, SIZE_PX[1] / DPI), dpi=DPI, layout="constrained")
     ax = fig.add_subplot()
     extent = (s.u_edges[0], s.u_edges[-1], s.v_edges[0], s.v_edges[-1])
-    ax.imshow(slice_rgb(s, vmin, vmax), origin="lower", extent=extent, interpolation="nearest")
+    norm = temperature_norm(vmin, vmax, vcenter)
+    ax.imshow(slice_rgb(s, norm), origin="lower", extent=extent, interpolation="nearest")
     ax.set_aspect("equal")
     ax.set_xlabel(f"{AXES[s.axes[0]]} (m)")
     ax.set_ylabel(f"{AXES[s.axes[1]]} (m)")
     ax.set_title(title)
-    bar = fig.colorbar(ScalarMappable(norm=Normalize(vmin, vmax), cmap=COLORMAP), ax=ax,
+    bar = fig.colorbar(ScalarMappable(norm=norm, cmap=COLORMAP), ax=ax,
                        shrink=0.85)
     bar.set_label("air temperature (degC)")
     ax.legend(handles=[Patch(color=c, label=n) for n, c in KIND_RGB.items()],
@@ -210,12 +225,13 @@ def plot_air_slices(run_root, frames: Optional[Sequence[int]] = None, axis: str 
     temps = np.concatenate([s.temperature[~np.isnan(s.temperature)] for s in slices.values()]
                            + [np.zeros(0)])
     vmin, vmax = (float(temps.min()), float(temps.max())) if temps.size else (0.0, 1.0)
+    room = float(np.median(temps)) if temps.size else None   # most air is the room's
     out = Path(out_dir) if out_dir is not None else root / PLOTS_DIR
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for f, s in slices.items():
         t = float(data[f]["time"]) if "time" in data[f] else float("nan")
         title = f"{root.name}: air temperature on {axis} = {at:.3f} m, frame {f} (t = {t:.2f} s)"
-        fig, _ = slice_figure(s, vmin, vmax, title)
+        fig, _ = slice_figure(s, vmin, vmax, title, vcenter=room)
         written.append(_save(fig, out / f"air_slice_{f:05d}.png"))
     return written

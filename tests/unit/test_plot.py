@@ -148,7 +148,7 @@ def test_slice_picture_colours_map_back_to_temperatures(tmp_path):
     from matplotlib import colormaps
 
     from icemelt.io.plots import _save
-    from icemelt.io.slices import COLORMAP, KIND_RGB, bin_slice, slice_figure
+    from icemelt.io.slices import COLORMAP, KIND_RGB, bin_slice, slice_figure, temperature_norm
 
     _, a = _slice_run(tmp_path)
     s = bin_slice(a["x"], a["kind"], a["T"], axis=1, at=0.15, spacing=0.1,
@@ -168,6 +168,14 @@ def test_slice_picture_colours_map_back_to_temperatures(tmp_path):
 
     for u, v, want in ((0.15, 0.75, 10.0), (0.25, 0.25, 10.0), (0.85, 0.75, 40.0), (0.65, 0.45, 40.0)):
         assert temperature(pixel(u, v)) == pytest.approx(want, abs=0.5), (u, v)
+    # with the scale centred on the room (20 degC): 10 degC at 0.25, 40 degC at 0.5 + 0.5 * 20/30
+    norm = temperature_norm(0.0, 50.0, 20.0)
+    assert float(norm(10.0)) == pytest.approx(0.25) and float(norm(40.0)) == pytest.approx(5 / 6)
+    fig, ax = slice_figure(s, vmin=0.0, vmax=50.0, title="test", vcenter=20.0)
+    img = iio.imread(_save(fig, tmp_path / "slice2.png"))[..., :3].astype(float) / 255.0
+    for u, v, want in ((0.15, 0.75, 0.25), (0.85, 0.75, 5 / 6)):
+        i = np.argmin(np.sum((lut - pixel(u, v)) ** 2, axis=1))
+        assert i / 255 == pytest.approx(want, abs=0.01), (u, v)
     np.testing.assert_allclose(pixel(0.4, 0.4), KIND_RGB["ice"], atol=2 / 255)
     np.testing.assert_allclose(pixel(0.55, 0.05), KIND_RGB["solid"], atol=2 / 255)
 
