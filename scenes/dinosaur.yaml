@@ -4,29 +4,29 @@ name: dinosaur
 description: >
   An ice dinosaur (scenes/meshes/dinosaur.obj, made by make_dinosaur.py) standing on
   a support under its feet and leaning forward on its arms, which rest on a second
-  support; both supports are held at 0 degC. Air at 15 degC fills the room, whose
-  walls are held at 15 degC, and a heater in front of the sculpture keeps the air over
+  support; both supports are held at 0 degC. Air at 10 degC fills the room, whose
+  walls are held at 10 degC, and a heater in front of the sculpture keeps the air over
   its chest, neck and head at 70 degC and blows it at the ice. The ice is a rigid
   body: thin parts melt first, the half facing the heater faster than the far half,
   and when the arms are gone it loses its balance (docs/validation.md). The air is
   physical (density, heat capacity, conductivity, with the boundary-layer model of
-  docs/model.md); the one visual setting is heat.melt_speedup: the ice needs 3 x 10^4
+  docs/model.md); the one visual setting is heat.melt_speedup: the ice needs 4 x 10^4
   times less energy to warm and melt than real ice, so 4 s of air motion show about
-  a day and a half of melting. Spacing 1.3 cm: 5 109 ice particles, the arms four
+  two days of melting. Spacing 1.3 cm: 5 109 ice particles, the arms four
   and five across.
 domain:
   lo: [-0.44, -0.15, 0.0]
   hi: [0.44, 0.15, 0.55]
-  wall_temperature: 15.0
+  wall_temperature: 10.0
 spacing: 0.013
 time:
   duration: 4.0
   fps: 30
 heat:
-  melt_speedup: 30000.0
+  melt_speedup: 40000.0
 air:
   enabled: true
-  temperature: 15.0
+  temperature: 10.0
 objects:
   - name: dinosaur
     kind: ice

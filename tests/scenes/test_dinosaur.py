@@ -76,8 +76,8 @@ def test_thin_parts_melt_before_the_torso():
     torso_median = np.median(melted[part1 == part_names.index("body")])
     thin = {n: melted_fraction(n) for n in layout.THIN_PARTS}
     medians = {n: float(np.median(melted[part1 == part_names.index(n)])) for n in layout.THIN_PARTS}
-    # measured at 12% melted: arms 0.38 / 0.37, legs 0.16 / 0.16, tail end 0.17, torso 0.06;
-    # medians 0.30, 0.14, 0.17 against the torso's 0.005
+    # measured at 12% melted: arms 0.40 / 0.38, legs 0.15 / 0.15, tail end 0.15, torso 0.05;
+    # medians 0.26, 0.12, 0.15 against the torso's 0.005
     for name in layout.THIN_PARTS:
         assert thin[name] > 2.0 * torso, (name, thin, torso)
         assert medians[name] > 5.0 * torso_median + 0.05, (name, medians, torso_median)
