@@ -3,28 +3,30 @@
 name: dinosaur
 description: >
   An ice dinosaur (scenes/meshes/dinosaur.obj, made by make_dinosaur.py) standing on
-  a support under its feet and leaning forward on its thin arms, which rest on a
-  second support; both supports are held at 0 degC. Warm air (30 degC) fills the
-  room, whose walls are held at 30 degC, and a heater on the right blows 70 degC air
-  at the sculpture. The ice is a rigid body: thin parts melt first, and when the arms
-  are gone the sculpture tips forward onto the front support and its feet slide back
-  off the hind one (docs/validation.md). The air is physical (density, heat capacity,
-  conductivity, with the boundary-layer model of docs/model.md); the one visual
-  setting is heat.melt_speedup: the ice needs 10^4 times less energy to warm and melt
-  than real ice, so 6 s of air motion show hours of melting.
+  a support under its feet and leaning forward on its arms, which rest on a second
+  support; both supports are held at 0 degC. Air at 10 degC fills the room, whose
+  walls are held at 10 degC, and a heater in front of the sculpture keeps the air over
+  its chest, neck and head at 70 degC and blows it at the ice. The ice is a rigid
+  body: thin parts melt first, the half facing the heater faster than the far half,
+  and when the arms are gone it loses its balance (docs/validation.md). The air is
+  physical (density, heat capacity, conductivity, with the boundary-layer model of
+  docs/model.md); the one visual setting is heat.melt_speedup: the ice needs 4 x 10^4
+  times less energy to warm and melt than real ice, so 4 s of air motion show about
+  two days of melting. Spacing 1.3 cm: 5 109 ice particles, the arms four
+  and five across.
 domain:
-  lo: [-0.45, -0.2, 0.0]
-  hi: [0.45, 0.2, 0.56]
-  wall_temperature: 30.0
-spacing: 0.02
+  lo: [-0.44, -0.15, 0.0]
+  hi: [0.44, 0.15, 0.55]
+  wall_temperature: 10.0
+spacing: 0.013
 time:
-  duration: 6.0
+  duration: 4.0
   fps: 30
 heat:
-  melt_speedup: 10000.0
+  melt_speedup: 40000.0
 air:
   enabled: true
-  temperature: 30.0
+  temperature: 10.0
 objects:
   - name: dinosaur
     kind: ice
@@ -45,9 +47,9 @@ objects:
     fixed_temperature: true
 emitters:
   - name: heater
-    region: {type: box, lo: [0.34, -0.08, 0.12], hi: [0.42, 0.08, 0.3]}
+    region: {type: box, lo: [0.19, -0.1, 0.2], hi: [0.36, 0.1, 0.44]}
     temperature: 70.0
-    velocity: [-0.8, 0.0, 0.1]
+    velocity: [-0.6, 0.0, 0.0]
     relax_time: 0.05
 rigid:
   enabled: true
