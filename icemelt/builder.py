@@ -178,7 +178,7 @@ class ModelBuilder:
         lat = built.lattice
         c0 = float(scene.sph.sound_speed or sound_speed_default(scene, built))
         mats = MaterialTable.from_scene(scene, c0)
-        interface = bool(scene.air.enabled or built.counts["air"] > 0) and scene.air.interface == "penetration"
+        interface = built.counts["air"] > 0 and scene.air.interface == "penetration"
         thermal = ThermalParams(
             enabled=bool(scene.heat.enabled), latent_heat=latent_heat(scene),
             melting_point=float(scene.heat.melting_point),

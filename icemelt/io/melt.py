@@ -14,21 +14,19 @@ from typing import Callable, Dict, Optional
 
 import numpy as np
 
-from icemelt.io.run_dir import PARTICLES_DIR, SCENE_FILE, RunDirError
+from icemelt.io.run_dir import PARTICLES_DIR, SCENE_FILE, RunDirError, read_scene_data
 from icemelt.state import KIND_ICE
 
 
 def model_latent_heat(run_root) -> float:
-    """L / heat.melt_speedup (J/kg) from the run's scene.yaml."""
-    import yaml
-
-    path = Path(run_root) / SCENE_FILE
+    """L / heat.melt_speedup (J/kg) from the run's scene.yaml (icemelt.materials.latent_heat)."""
+    data = read_scene_data(run_root)
     try:
-        heat = yaml.safe_load(path.read_text())["heat"]
+        heat = data["heat"]
         return float(heat["latent_heat"]) / float(heat.get("melt_speedup", 1.0))
-    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as e:
-        raise RunDirError(f"{path}: no heat.latent_heat to measure melting with "
-                          f"({type(e).__name__})") from None
+    except (KeyError, TypeError, ValueError) as e:
+        raise RunDirError(f"{Path(run_root) / SCENE_FILE}: no heat.latent_heat to measure "
+                          f"melting with ({type(e).__name__})") from None
 
 
 def unmelted(frame: Dict[str, np.ndarray], latent: float, obj: Optional[int] = None) -> tuple:

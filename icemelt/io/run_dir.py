@@ -230,6 +230,25 @@ class FrameLog:
         self.close()
 
 
+def read_scene_data(run_root) -> Dict:
+    """The run's scene.yaml as plain data (the resolved scene icemelt run wrote), for
+    tools that read a run without building it (plots, melt measures); raises
+    RunDirError (one line) when it is missing or unreadable."""
+    import yaml
+
+    path = Path(run_root) / SCENE_FILE
+    if not path.is_file():
+        raise RunDirError(f"{str(run_root)!r} is not a run folder written by icemelt run "
+                          f"(no {SCENE_FILE} in it)")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise RunDirError(f"{path}: unreadable ({type(e).__name__})") from None
+    if not isinstance(data, dict):
+        raise RunDirError(f"{path}: not a scene")
+    return data
+
+
 def read_log(path) -> List[Dict]:
     """All records of a ``log.jsonl`` (skips a last line cut off mid-write)."""
     out: List[Dict] = []

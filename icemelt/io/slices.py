@@ -22,7 +22,7 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from icemelt.io.run_dir import PARTICLES_DIR, SCENE_FILE, RunDirError
+from icemelt.io.run_dir import PARTICLES_DIR, SCENE_FILE, RunDirError, read_scene_data
 from icemelt.state import KIND_AIR, KIND_ICE, KIND_NAMES
 
 log = logging.getLogger(__name__)
@@ -179,19 +179,13 @@ def choose_frames(available: Sequence[int], asked: Optional[Sequence[int]],
 
 def _run_geometry(root: Path) -> Tuple[float, np.ndarray, np.ndarray]:
     """(spacing m, domain lo, domain hi) from the run's scene.yaml."""
-    import yaml
-
-    path = root / SCENE_FILE
-    if not path.is_file():
-        raise RunDirError(f"{str(root)!r} is not a run folder written by icemelt run "
-                          f"(no {SCENE_FILE} in it)")
+    data = read_scene_data(root)
     try:
-        data = yaml.safe_load(path.read_text())
         spacing = float(data["spacing"])
         lo = np.asarray(data["domain"]["lo"], np.float64)
         hi = np.asarray(data["domain"]["hi"], np.float64)
-    except (yaml.YAMLError, KeyError, TypeError, ValueError) as e:
-        raise RunDirError(f"{path}: no spacing and domain to slice on "
+    except (KeyError, TypeError, ValueError) as e:
+        raise RunDirError(f"{root / SCENE_FILE}: no spacing and domain to slice on "
                           f"({type(e).__name__}: {str(e)[:120]})") from None
     return spacing, lo, hi
 

@@ -133,11 +133,13 @@ class WCSPH:
                    for b in (params.box_lo[1], params.box_hi[1])
                    for c in (params.box_lo[2], params.box_hi[2])]
         self._top = max(sum(x * u for x, u in zip(cn, params.up)) for cn in corners)
-        # eq. (6)'s lift on the reference air (m/s^2), part of its body force
+        # eq. (6)'s lift on the reference air (m/s^2), part of its body force; none
+        # without gravity (up is then zero)
         self._b_ref = 0.0
-        if params.buoyancy_sigma > 0 and params.air_reference_temperature < params.buoyancy_t_max:
+        if gnorm > 0 and params.buoyancy_sigma > 0 and params.air_reference_temperature < params.buoyancy_t_max:
             self._b_ref = params.buoyancy_sigma / (params.buoyancy_t_max - params.air_reference_temperature)
-        self._p_ref_gradient = float(params.air_reference_density) * max(gnorm - self._b_ref, 0.0) if gnorm > 0 else 0.0
+        # d p_h / d depth = rho_ref |g + b_ref up| (Pa/m); 0 where the lift outweighs g
+        self._p_ref_gradient = float(params.air_reference_density) * max(gnorm - self._b_ref, 0.0)
         self._make_tasks()
 
     def _make_tasks(self):
