@@ -29,14 +29,14 @@ import numpy as np
 
 from icemelt import runtime
 from icemelt.geometry.lattice import Lattice, block_indices, make_lattice, wall_indices
-from icemelt.limits import (available_memory_bytes, gib, lattice_points, overlaps_domain,
-                            surface_bytes, voxelize_bytes, warn_emitters)
+from icemelt.limits import (available_memory_bytes, gib, lattice_points, memory_estimate_bytes,
+                            overlaps_domain, surface_bytes, voxelize_bytes, warn_emitters)
 from icemelt.materials import MaterialTable, heat_capacities, latent_heat
-from icemelt.neighbors import neighbor_capacity
+from icemelt.neighbors import NEIGHBOR_SKIN, candidate_capacity, neighbor_capacity
 from icemelt.rigid.contact import RigidParams, damping_ratio, default_stiffness
 from icemelt.sph.kernels import lattice_kernel_sum
 from icemelt.sph.wcsph import SPHParams
-from icemelt.state import (BYTES_PER_PARTICLE, FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR,
+from icemelt.state import (FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR,
                            KIND_BY_NAME, KIND_ICE, KIND_NAMES, KIND_SOLID, KIND_WATER,
                            ParticleArrays)
 from icemelt.thermal.heat import ThermalParams
@@ -49,6 +49,12 @@ _PRIORITY = {"solid": 0, "ice": 1, "water": 2, "air": 3}
 #: Grid cells per support radius: 2 walks 25 rows of 5 cells (125 candidate lattice
 #: sites), 1 walks 9 rows of 3 cells (216 sites).
 CELLS_PER_H = 2
+
+
+def neighbor_skin(scene) -> float:
+    """The neighbour-list skin (fraction of h) for ``scene``: none with sph.frozen,
+    whose particles never move (the grid is then sorted every step, at no cost)."""
+    return 0.0 if scene.sph.frozen else NEIGHBOR_SKIN
 
 
 @dataclass
@@ -71,7 +77,8 @@ class Model:
     """Everything decided before any simulation field is allocated.
 
     ``built`` holds the particles (numpy), ``params`` the SPH constants, ``materials``
-    the per-kind table, ``dt0`` the first time step (s), ``memory_bytes`` the
+    the per-kind table, ``dt0`` the first time step (s), ``neighbor_skin`` the
+    neighbour-list skin (fraction of h, :func:`neighbor_skin`), ``memory_bytes`` the
     estimated device memory, ``object_meshes`` every scene object's world mesh
     (trimesh.Trimesh, in scene order; the renderer takes the solids from here).
     """
@@ -85,6 +92,7 @@ class Model:
     alpha_heat: float
     memory_bytes: int
     grid_cells: int
+    neighbor_skin: float = 0.0
     rigid: Optional[RigidParams] = None
     object_meshes: Tuple = ()
 
@@ -152,9 +160,12 @@ class ModelBuilder:
         n = self.particle_upper_bound(wall_layers)
         ext = (np.asarray(scene.domain.hi) - np.asarray(scene.domain.lo)
                + 2 * wall_layers * scene.spacing)
-        cells = math.prod(int(c) + 2 for c in np.ceil(ext / (h / CELLS_PER_H)))
+        skin = neighbor_skin(scene)
+        cells = math.prod(int(c) + 2 for c in np.ceil(ext / (h * (1.0 + skin) / CELLS_PER_H)))
+        lists = (neighbor_capacity(h / scene.spacing),
+                 candidate_capacity(h / scene.spacing, skin))
         # device fields, plus the host-side set-up arrays (about 100 bytes per particle)
-        need = memory_estimate_bytes(n, cells, neighbor_capacity(h / scene.spacing)) + 100 * n
+        need = memory_estimate_bytes(n, cells, *lists) + 100 * n
         # host memory of a step of set-up or output: voxelizing, one frame's surfaces
         extra = max(voxelize_bytes(scene, self.meshes, file), surface_bytes(scene, file))
         have = available_memory_bytes()
@@ -200,8 +211,10 @@ class ModelBuilder:
         rigid = rigid_params(scene, mats.rest_density[KIND_ICE] * s ** 3, params.box_lo,
                              params.box_hi) if rigid_on(scene) else None
         pad = wall_layers * s
-        dims = np.ceil((lat.inner_hi - lat.origin + 2 * pad) / h) + 2
+        skin = neighbor_skin(scene)
+        dims = np.ceil((lat.inner_hi - lat.origin + 2 * pad) / (h * (1.0 + skin) / CELLS_PER_H)) + 2
         cells = int(np.prod(dims))
+        lists = (neighbor_capacity(h / s), candidate_capacity(h / s, skin))
         kinds = [k for k, name in enumerate(KIND_NAMES) if built.counts[name] > 0]
         if scene.domain.wall_temperature is not None and KIND_SOLID not in kinds:
             kinds.append(KIND_SOLID)
@@ -212,8 +225,8 @@ class ModelBuilder:
                              rigid=rigid)
         return Model(built=built, params=params, materials=mats, thermal=thermal,
                      wall_layers=wall_layers, dt0=limits.dt, alpha_heat=alpha_heat,
-                     memory_bytes=memory_estimate_bytes(built.n, cells, neighbor_capacity(h / s)),
-                     grid_cells=cells,
+                     memory_bytes=memory_estimate_bytes(built.n, cells, *lists),
+                     grid_cells=cells, neighbor_skin=skin,
                      rigid=rigid, object_meshes=tuple(self.meshes))
 
 
@@ -347,13 +360,6 @@ def air_diffusivity(scene) -> float:
 
 def _rest_density(scene, kind: int) -> float:
     return float(getattr(scene.materials, KIND_NAMES[kind]).density)
-
-
-def memory_estimate_bytes(n_particles: int, n_cells: int, max_neighbors: int = 64) -> int:
-    """Device memory of a simulation of ``n_particles`` on a grid of ``n_cells`` with
-    neighbour lists of ``max_neighbors`` entries (bytes)."""
-    lists = 4 * (int(max_neighbors) - 64) * n_particles  # BYTES_PER_PARTICLE has 64
-    return int(n_particles * BYTES_PER_PARTICLE + lists + n_cells * 12 + (1 << 20))
 
 
 #: Sound speed over the fastest speed of each source (Monaghan 1994): density varies by

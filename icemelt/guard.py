@@ -15,7 +15,7 @@ import numpy as np
 import taichi as ti
 
 #: Slots of StepGuard.stats.
-A2_FLUID, V2_FLUID, BAD_FLUID, BAD_ENTHALPY, V2_RIGID, BAD_RIGID, ESCAPED_RIGID = range(7)
+A2_FLUID, V2_FLUID, BAD_FLUID, BAD_ENTHALPY, V2_RIGID, BAD_RIGID, ESCAPED_RIGID, MOVED = range(8)
 N_SLOTS = 8
 
 
@@ -30,7 +30,9 @@ class SimulationBlowUp(RuntimeError):
 @dataclass(frozen=True)
 class StepReport:
     """What one step's stats say: max |a| (m/s^2) and max |v| (m/s) of everything that
-    moves, and the counts of bad particles per cause."""
+    moves, the counts of bad particles per cause, and of the particles that have moved
+    more than half the neighbour skin since the candidates were collected (0 without
+    a skin)."""
 
     a_max: float
     v_max: float
@@ -38,6 +40,7 @@ class StepReport:
     bad_enthalpy: int
     bad_rigid: int
     escaped: int
+    moved: int = 0
 
 
 @ti.data_oriented
@@ -67,7 +70,8 @@ class StepGuard:
         v2 = max(sq[V2_FLUID], sq[V2_RIGID])   # float32, as the particles' speeds
         return StepReport(a_max=float(np.sqrt(sq[A2_FLUID])), v_max=float(np.sqrt(v2)),
                           bad_fluid=int(raw[BAD_FLUID]), bad_enthalpy=int(raw[BAD_ENTHALPY]),
-                          bad_rigid=int(raw[BAD_RIGID]), escaped=int(raw[ESCAPED_RIGID]))
+                          bad_rigid=int(raw[BAD_RIGID]), escaped=int(raw[ESCAPED_RIGID]),
+                          moved=int(raw[MOVED]))
 
     @staticmethod
     def check(r: StepReport, frame: int, step: int) -> None:

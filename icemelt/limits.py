@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from icemelt import state
+
 log = logging.getLogger(__name__)
 
 #: Lattice points the voxelizer can hold in one object's bounding box (int32 indices).
@@ -103,3 +105,14 @@ def available_memory_bytes() -> int:
     except OSError:
         pass
     return 0
+
+
+def memory_estimate_bytes(n_particles: int, n_cells: int, max_neighbors: int = 64,
+                          max_candidates: int = 0) -> int:
+    """Device memory of a simulation of ``n_particles`` on a grid of ``n_cells`` with
+    neighbour lists of ``max_neighbors`` entries and candidate lists of
+    ``max_candidates`` (plus a position each; none without a skin) (bytes)."""
+    lists = 4 * (int(max_neighbors) - 64) * n_particles  # state.BYTES_PER_PARTICLE has 64
+    if max_candidates > 0:
+        lists += (4 * int(max_candidates) + 12) * n_particles
+    return int(n_particles * state.BYTES_PER_PARTICLE + lists + n_cells * 12 + (1 << 20))

@@ -10,11 +10,24 @@ inlined every pass 25 times and took compile time from 0.5 s to 7.5 s per simula
 for no speed-up we could measure.)
 
 Two loops, one layered on the other:
-  * :meth:`NeighborGrid.gather` walks the cells and stores each particle's neighbour
-    list (the density pass calls it, computing density on the way);
+  * :meth:`NeighborGrid.gather` finds each particle's neighbours and stores them as its
+    list for this step (the density pass calls it, computing density on the way);
   * :meth:`NeighborGrid.for_each_neighbor` iterates the stored list: every later pass
     (boundary pressure aside, which :meth:`scan` serves) passes it a small
     ``@ti.func`` task.
+
+With a ``skin`` (Verlet 1967's neighbour list with a margin; Allen & Tildesley,
+"Computer Simulation of Liquids", sec. 5.3) the sort and the cell walk do not run every
+step. :meth:`NeighborGrid.collect` walks the cells for the candidates within h + skin and
+notes every particle's position; ``gather`` then only filters that candidate list
+for the pairs within h. While no particle has moved more than skin / 2 since, every
+pair now closer than h was closer than h + skin then, so the filtered list is exact:
+the caller checks the largest displacement (:meth:`moved_sq`) and refreshes when it
+passes skin / 2. Cells are (h + skin) / m wide, so :meth:`scan` stays exact over a grid
+binned up to skin / 2 ago. Walking the cells costs far more than filtering a list once
+the particles have left their starting lattice (cells then hold 0 to 3 particles and
+the row loops' trip counts stop being predictable), so the skin pays for its longer
+candidate lists.
 """
 
 import math
@@ -43,6 +56,19 @@ def neighbor_capacity(ratio: float, at_two: int = 64) -> int:
     return max(int(at_two), 8 * int(math.ceil(margin * lattice_neighbor_count(ratio) / 8.0)))
 
 
+#: Neighbour-list skin, as a fraction of h (module docstring): the cells are sorted and
+#: walked only when a particle has moved more than skin / 2 since the last walk (about
+#: every 6 steps of a dam break at the CFL limit), for candidate lists (1 + skin)^3 as
+#: long as the neighbour lists. docs/performance.md has the measurements behind it.
+NEIGHBOR_SKIN = 0.25
+
+
+def candidate_capacity(ratio: float, skin: float) -> int:
+    """Candidate-list length for h = ratio x spacing and a skin (fraction of h): a
+    neighbour list's capacity at radius h (1 + skin); 0 without a skin."""
+    return neighbor_capacity(ratio * (1.0 + skin)) if skin > 0 else 0
+
+
 @ti.data_oriented
 class NeighborGrid:
     """Dense cell grid over the box [lo, hi] padded by one cell on every side.
@@ -60,13 +86,17 @@ class NeighborGrid:
     """
 
     def __init__(self, lo, hi, h: float, capacity: int, cells_per_h: int = 2,
-                 max_neighbors: int = 0):
+                 max_neighbors: int = 0, skin: float = 0.0, max_candidates: int = 0):
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         if h <= 0:
             raise ValueError("h must be positive")
+        if skin < 0:
+            raise ValueError("skin must not be negative")
         self.cells_per_h = int(cells_per_h)
-        cell_size = float(h) / self.cells_per_h * (1.0 + 1e-6)
+        self.h = float(h)
+        self.skin = float(skin)
+        cell_size = (self.h + self.skin) / self.cells_per_h * (1.0 + 1e-6)
         self.cell_size = cell_size
         self.max_neighbors = int(max_neighbors)
         dims = np.maximum(np.ceil((hi - lo) / cell_size).astype(np.int64), 1) + 2
@@ -87,6 +117,12 @@ class NeighborGrid:
         if self.max_neighbors > 0:
             self.nbr = ti.field(ti.i32, self.capacity * self.max_neighbors)
             self.nbr_count = ti.field(ti.i32, self.capacity)
+        self.max_candidates = 0
+        if self.skin > 0 and self.max_neighbors > 0:
+            self.max_candidates = int(max(max_candidates, max_neighbors))
+            self.cand = ti.field(ti.i32, self.capacity * self.max_candidates)
+            self.cand_count = ti.field(ti.i32, self.capacity)
+            self.x_ref = ti.Vector.field(3, ti.f32, self.capacity)
         self._inv = 1.0 / self.cell_size
         self._o = tuple(float(c) for c in self.origin)
 
@@ -188,8 +224,53 @@ class NeighborGrid:
 
     # -- neighbour loops ---------------------------------------------------------------
     @ti.func
+    def _visit(self, i, j, xi, x: ti.template(), h: ti.template(), task: ti.template(),
+               ret: ti.template(), store: ti.template(), masked: ti.template(), count):
+        """One candidate j of i: the task, and j appended to the stored list when closer
+        than h. store: 0 nothing, 1 the neighbour list (nbr), 2 the candidate list
+        (cand); masked: the task is called for every candidate and weighs it itself
+        (zero at r >= h), and the list append has no branch: a candidate's inside/outside
+        test is a coin toss once particles are disordered, so branches on it mispredict."""
+        r_vec = xi - x[j]
+        r2 = r_vec.dot(r_vec)
+        inside = r2 < h * h
+        if ti.static(masked):
+            if ti.static(store == 1):
+                self.nbr[i * ti.static(self.max_neighbors)
+                         + ti.min(count, ti.static(self.max_neighbors - 1))] = j
+                count += ti.cast(inside, ti.i32)
+            if ti.static(store == 2):
+                self.cand[i * ti.static(self.max_candidates)
+                          + ti.min(count, ti.static(self.max_candidates - 1))] = j
+                count += ti.cast(inside, ti.i32)
+            task(i, j, r_vec, r2, ret)
+        else:
+            if inside:
+                if ti.static(store == 1):
+                    if count < ti.static(self.max_neighbors):
+                        self.nbr[i * ti.static(self.max_neighbors) + count] = j
+                    count += 1
+                if ti.static(store == 2):
+                    if count < ti.static(self.max_candidates):
+                        self.cand[i * ti.static(self.max_candidates) + count] = j
+                    count += 1
+                task(i, j, r_vec, r2, ret)
+        return count
+
+    @ti.func
+    def _finish(self, i, count, store: ti.template()):
+        if ti.static(store == 1):
+            self.nbr_count[i] = count
+            if count > ti.static(self.max_neighbors):
+                ti.atomic_add(self.overflow[None], 1)
+        if ti.static(store == 2):
+            self.cand_count[i] = count
+            if count > ti.static(self.max_candidates):
+                ti.atomic_add(self.overflow[None], 1)
+
+    @ti.func
     def _walk(self, i, x: ti.template(), h: ti.template(), task: ti.template(), ret: ti.template(),
-              store: ti.template()):
+              store: ti.template(), masked: ti.template()):
         xi = x[i]
         c = self.cell_of(xi)
         m = ti.static(self.cells_per_h)
@@ -202,18 +283,18 @@ class NeighborGrid:
             if 0 <= cy < ti.static(self.dims[1]) and 0 <= cz < ti.static(self.dims[2]):
                 base = (cz * ti.static(self.dims[1]) + cy) * ti.static(self.dims[0])
                 for j in range(self.cell_start[base + x0], self.cell_start[base + x1 + 1]):
-                    r_vec = xi - x[j]
-                    r2 = r_vec.dot(r_vec)
-                    if r2 < h * h:
-                        if ti.static(store):
-                            if count < ti.static(self.max_neighbors):
-                                self.nbr[i * ti.static(self.max_neighbors) + count] = j
-                            count += 1
-                        task(i, j, r_vec, r2, ret)
-        if ti.static(store):
-            self.nbr_count[i] = count
-            if count > ti.static(self.max_neighbors):
-                ti.atomic_add(self.overflow[None], 1)
+                    count = self._visit(i, j, xi, x, h, task, ret, store, masked, count)
+        self._finish(i, count, store)
+
+    @ti.func
+    def _filter(self, i, x: ti.template(), h: ti.template(), task: ti.template(),
+                ret: ti.template(), masked: ti.template()):
+        xi = x[i]
+        base = i * ti.static(self.max_candidates)
+        count = 0
+        for k in range(ti.min(self.cand_count[i], ti.static(self.max_candidates))):
+            count = self._visit(i, self.cand[base + k], xi, x, h, task, ret, 1, masked, count)
+        self._finish(i, count, 1)
 
     @ti.func
     def scan(self, i, x: ti.template(), h: ti.template(), task: ti.template(), ret: ti.template()):
@@ -224,16 +305,72 @@ class NeighborGrid:
         Requires the particles to be sorted (``build`` then ``reorder``) and
         h <= cell_size * cells_per_h.
         """
-        self._walk(i, x, h, task, ret, False)
+        self._walk(i, x, h, task, ret, 0, False)
+
+    @ti.func
+    def scan_masked(self, i, x: ti.template(), h: ti.template(), task: ti.template(),
+                    ret: ti.template()):
+        """:meth:`scan` that calls ``task`` for every particle in the cells walked, also
+        those at r >= h: the task must give them zero weight without a branch on r
+        (see :meth:`gather_masked`)."""
+        self._walk(i, x, h, task, ret, 0, True)
 
     @ti.func
     def gather(self, i, x: ti.template(), h: ti.template(), task: ti.template(), ret: ti.template()):
         """:meth:`scan` that also stores i's neighbour list for :meth:`for_each_neighbor`.
 
-        A list holds at most ``max_neighbors``; particles with more are counted in
-        ``overflow`` (the solver stops with a message) .
+        With a skin the neighbours come from i's candidate list (:meth:`collect`), which
+        must be fresh (no particle moved more than skin / 2 since; module docstring),
+        else from the cells. A list holds at most ``max_neighbors``; particles with more
+        are counted in ``overflow`` (the solver stops with a message).
         """
-        self._walk(i, x, h, task, ret, True)
+        if ti.static(self.max_candidates > 0):
+            self._filter(i, x, h, task, ret, False)
+        else:
+            self._walk(i, x, h, task, ret, 1, False)
+
+    @ti.func
+    def gather_masked(self, i, x: ti.template(), h: ti.template(), task: ti.template(),
+                      ret: ti.template()):
+        """:meth:`gather` that calls ``task`` for every candidate, also those at r >= h
+        (up to h + skin, or the cells' reach without a skin): the task must give them
+        zero weight without a branch on r (e.g. :func:`icemelt.sph.kernels.cubic_masked`).
+        The list stored is the same as :meth:`gather`'s."""
+        if ti.static(self.max_candidates > 0):
+            self._filter(i, x, h, task, ret, True)
+        else:
+            self._walk(i, x, h, task, ret, 1, True)
+
+    @ti.func
+    def _no_task(self, i, j, r_vec, r2, acc: ti.template()):
+        pass
+
+    @ti.kernel
+    def _collect(self, x: ti.template(), n: ti.i32, wanted: ti.template()):
+        for i in range(n):
+            self.x_ref[i] = x[i]
+            if wanted(i):
+                unused = 0
+                self._walk(i, x, ti.static(self.h + self.skin), self._no_task, unused, 2, True)
+            else:
+                self.cand_count[i] = 0
+
+    def collect(self, x, n: int, wanted) -> None:
+        """Candidate lists (all j within h + skin) of the particles i < n for which the
+        ``ti.func`` ``wanted(i)`` is true, and the positions they were taken at; call
+        after :meth:`build` and :meth:`reorder`. Only with a skin."""
+        if self.max_candidates == 0:
+            raise RuntimeError("collect needs a grid with a skin and neighbour lists")
+        self._collect(x, n, wanted)
+
+    @ti.func
+    def moved_sq(self, i, xi):
+        """|xi - x_i at the last :meth:`collect`|^2 (m^2); 0 without a skin."""
+        d2 = 0.0
+        if ti.static(self.max_candidates > 0):
+            d = xi - self.x_ref[i]
+            d2 = d.dot(d)
+        return d2
 
     @ti.func
     def for_each_neighbor(self, i, x: ti.template(), task: ti.template(), ret: ti.template()):

@@ -33,7 +33,7 @@ from icemelt.builder import CELLS_PER_H, Model, ModelBuilder, build_model
 from icemelt.emitters import Emitters
 from icemelt.guard import SimulationBlowUp, StepGuard
 from icemelt.materials import MaterialFields
-from icemelt.neighbors import NeighborGrid, neighbor_capacity
+from icemelt.neighbors import NeighborGrid, candidate_capacity, neighbor_capacity
 from icemelt.rigid.bodies import RigidBodies
 from icemelt.sph.wcsph import WCSPH
 from icemelt.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_WATER, Particles
@@ -103,8 +103,13 @@ class Simulation:
         self.particles = Particles(self.built.particles)
         pad = self.wall_layers * s
         self.max_neighbors = neighbor_capacity(self.params.h / s, MAX_NEIGHBORS)
+        skin = model.neighbor_skin
         self.grid = NeighborGrid(lat.origin - pad, lat.inner_hi + pad, self.params.h, self.n,
-                                 cells_per_h=CELLS_PER_H, max_neighbors=self.max_neighbors)
+                                 cells_per_h=CELLS_PER_H, max_neighbors=self.max_neighbors,
+                                 skin=skin * self.params.h,
+                                 max_candidates=candidate_capacity(self.params.h / s, skin))
+        self.refresh_due = True   # sort and collect candidates at the next step
+        self.refreshes = 0        # how often they were
         self.materials = MaterialFields(model.materials)
         self.guard = StepGuard()
         self.timers = T = StageTimers(sync=ti.sync if profile else None)
@@ -150,10 +155,20 @@ class Simulation:
 
     # -- stages ------------------------------------------------------------------------
     def _neighbors(self):
+        """Sort the particles into the grid, and with a skin collect the candidate lists;
+        with a skin only when due (:attr:`refresh_due`: the first step, every frame's
+        first step, after loading a state, and when a particle has moved more than
+        skin / 2 since the last collect)."""
+        if self.grid.skin > 0 and not self.refresh_due:
+            return
         x = self.particles.state.x
         self.grid.build(x, self.n)
         fields, scratch = self.particles.reordered
         self.grid.reorder(fields, scratch, self.n)
+        if self.grid.skin > 0:
+            self.grid.collect(x, self.n, self.sph.needs_list)
+        self.refresh_due = False
+        self.refreshes += 1
 
     def _heat(self, dt: float):
         self.heat.conduct(self.n, dt)
@@ -177,6 +192,8 @@ class Simulation:
         self.time += dt
         self.steps += 1
         self.guard.check(report, self.frame, self.steps)
+        if report.moved:
+            self.refresh_due = True
         self.limits = step_limits(self.params, self.model.materials, self.scene,
                                   self.model.alpha_heat, report.a_max, report.v_max,
                                   rigid=self.model.rigid)
@@ -188,6 +205,9 @@ class Simulation:
         """Step until the next output frame time; returns the number of steps taken."""
         t_end = (self.frame + 1) / self.scene.time.fps
         n = 0
+        # a frame starts from fresh lists, so a run resumed from a frame's checkpoint
+        # takes the same steps as the run that wrote it
+        self.refresh_due = True
         while self.time < t_end - 1e-12:
             remaining = t_end - self.time
             dt = self.dt
@@ -248,6 +268,7 @@ class Simulation:
         self.steps = int(d["steps"])
         self.dt = float(d["dt"])
         self.initial_ice_mass = float(d["initial_ice_mass"])
+        self.refresh_due = True
 
     # -- diagnostics -------------------------------------------------------------------
     def mean_neighbors(self) -> float:

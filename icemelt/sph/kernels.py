@@ -48,6 +48,19 @@ def cubic(r2, h: ti.template()):
 
 
 @ti.func
+def cubic_masked(r2, h: ti.template()):
+    """:func:`cubic` without branches (both pieces, then a select; zero for r >= h), for
+    loops over candidates of which any may lie beyond h: whether a candidate is inside
+    is a coin toss once the particles have left their lattice, and a branch on it
+    mispredicts about every other time."""
+    q = ti.sqrt(r2) * ti.static(1.0 / h)
+    inner = ti.static(_k(h)) * (6.0 * q * q * (q - 1.0) + 1.0)
+    d = ti.max(1.0 - q, 0.0)
+    outer = ti.static(2.0 * _k(h)) * d * d * d
+    return ti.select(q <= 0.5, inner, outer)
+
+
+@ti.func
 def cubic_grad(r_vec, r, h: ti.template()):
     """grad_i W at r_vec = x_i - x_j, |r_vec| = r (1/m^4); zero at r = 0 and r >= h."""
     g = ti.Vector([0.0, 0.0, 0.0])

@@ -55,8 +55,8 @@ from typing import Tuple
 
 import taichi as ti
 
-from icemelt.guard import A2_FLUID, BAD_FLUID, V2_FLUID
-from icemelt.sph.kernels import cubic, cubic_grad
+from icemelt.guard import A2_FLUID, BAD_FLUID, MOVED, V2_FLUID
+from icemelt.sph.kernels import cubic_grad, cubic_masked
 from icemelt.sph.pressure import linear_eos
 from icemelt.sph.viscosity import pair_mean_viscous_force
 from icemelt.state import KIND_AIR, KIND_ICE, KIND_SOLID, KIND_WATER
@@ -149,9 +149,11 @@ class WCSPH:
 
         @ti.func
         def density_task(i, j, r_vec, r2, acc: ti.template()):
-            acc += cubic(r2, h)
-            if not self._moves(P.model.kind[j]):
-                self.active[j] = 1  # this boundary particle needs a pressure this step
+            # called for candidates beyond h too (grid.gather_masked): no branch on r
+            acc += cubic_masked(r2, h)
+            if not self._moves(P.model.kind[j]):   # rare in the bulk: well predicted
+                if r2 < h * h:
+                    self.active[j] = 1  # this boundary particle needs a pressure this step
 
         @ti.func
         def force_task(i, j, r_vec, r2, acc: ti.template()):
@@ -194,8 +196,9 @@ class WCSPH:
 
         @ti.func
         def wall_pressure_task(i, j, r_vec, r2, acc: ti.template()):
+            # called for particles beyond h too (grid.scan_masked): every term has w = 0 there
             if self._moves(P.model.kind[j]):
-                w = cubic(r2, h)
+                w = cubic_masked(r2, h)
                 acc.w += w
                 acc.pw += P.p[j] * w
                 rho_j = P.rho[j]
@@ -218,6 +221,15 @@ class WCSPH:
     def _moves(self, kind):
         return kind == KIND_WATER or kind == KIND_AIR
 
+    @ti.func
+    def needs_list(self, i):
+        """Whether particle i gathers a neighbour list in :meth:`density_pressure`, now
+        or after a phase change (ice and water swap kinds, objects stay objects)."""
+        keep = self._moves(self.P.model.kind[i])
+        if ti.static(self.prm.gather_static):
+            keep = keep or self.P.model.obj[i] >= 0
+        return keep
+
     @ti.kernel
     def density_pressure(self, n: ti.i32):
         """rho, V and p of every particle (one pass over neighbours)."""
@@ -229,7 +241,7 @@ class WCSPH:
             rho0 = self.mat.rho0[kind]
             if self._moves(kind):
                 delta = 0.0
-                self.grid.gather(i, self.P.state.x, ti.static(self.prm.h),
+                self.grid.gather_masked(i, self.P.state.x, ti.static(self.prm.h),
                                  self._density_task, delta)
                 delta *= ti.static(self.prm.kappa)
                 rho = self.P.model.m[i] * delta
@@ -248,7 +260,7 @@ class WCSPH:
                 if ti.static(self.prm.gather_static):
                     if self.P.model.obj[i] >= 0:
                         unused = 0.0
-                        self.grid.gather(i, self.P.state.x, ti.static(self.prm.h),
+                        self.grid.gather_masked(i, self.P.state.x, ti.static(self.prm.h),
                                          self._density_task, unused)
                 self.P.rho[i] = rho0
                 self.P.vol[i] = 1.0 * self.prm.lattice_volume
@@ -270,8 +282,8 @@ class WCSPH:
             if self.active[i]:
                 self.active[i] = 0
                 acc = WallAcc(w=0.0, pw=0.0, rw=ti.Vector([0.0, 0.0, 0.0]), bw=0.0)
-                self.grid.scan(i, self.P.state.x, ti.static(self.prm.h),
-                               self._wall_pressure_task, acc)
+                self.grid.scan_masked(i, self.P.state.x, ti.static(self.prm.h),
+                                      self._wall_pressure_task, acc)
                 p = 0.0
                 if acc.w > 0.0:
                     p = (acc.pw + g.dot(acc.rw) + acc.bw) / acc.w
@@ -318,9 +330,13 @@ class WCSPH:
 
     @ti.kernel
     def integrate(self, n: ti.i32, dt: ti.f32):
-        """Symplectic Euler for fluid particles; walls are a backstop, not the boundary."""
+        """Symplectic Euler for fluid particles; walls are a backstop, not the boundary.
+        With a neighbour skin, also counts the particles (rigid ice included, placed
+        by the rigid stage before this) that have moved more than skin / 2 since the
+        neighbour candidates were collected (guard slot MOVED)."""
         self.guard.stats[V2_FLUID] = 0
         self.guard.stats[BAD_FLUID] = 0
+        self.guard.stats[MOVED] = 0
         lo = ti.Vector(ti.static(self.prm.box_lo))
         hi = ti.Vector(ti.static(self.prm.box_hi))
         for i in range(n):
@@ -345,3 +361,6 @@ class WCSPH:
                 self.P.state.v[i] = v
                 self.P.state.x[i] = x
                 self.guard.max_bits(V2_FLUID, v.dot(v))
+            if ti.static(self.grid.max_candidates > 0):  # every particle: rigid ice moves too
+                if self.grid.moved_sq(i, self.P.state.x[i]) > ti.static((0.5 * self.grid.skin) ** 2):
+                    self.guard.count(MOVED)

@@ -113,6 +113,133 @@ def test_sort_is_a_permutation_into_cell_ranges():
     assert np.all((start[key] <= idx) & (idx < start[key + 1]))
 
 
+SKIN = 0.3 * H
+
+
+def _skin_grid(x, masked):
+    """Particles at x, sorted into a grid with a skin, their candidates collected."""
+    P = _particles(x)
+    n = P.n
+    G = NeighborGrid([0, 0, 0], [0.4, 0.4, 0.4], H, n, cells_per_h=2, max_neighbors=128,
+                     skin=SKIN, max_candidates=256)
+    G.build(P.state.x, n)
+    fields, scratch = P.reordered
+    G.reorder(fields, scratch, n)
+
+    @ti.func
+    def everyone(i):
+        return True
+
+    G.collect(P.state.x, n, everyone)
+    dens = ti.field(ti.f32, n)
+
+    @ti.func
+    def count_task(i, j, r_vec, r2, acc: ti.template()):
+        acc += 1.0
+
+    @ti.func
+    def masked_count_task(i, j, r_vec, r2, acc: ti.template()):
+        acc += ti.select(r2 < H * H, 1.0, 0.0)
+
+    @ti.kernel
+    def gather_k():
+        for i in range(n):
+            c = 0.0
+            if ti.static(masked):
+                G.gather_masked(i, P.state.x, H, masked_count_task, c)
+            else:
+                G.gather(i, P.state.x, H, count_task, c)
+            dens[i] = c
+
+    def lists():
+        gather_k()
+        order = P.model.obj.to_numpy()
+        counts = G.nbr_count.to_numpy()
+        nbr = G.nbr.to_numpy().reshape(n, -1)
+        assert np.array_equal(dens.to_numpy(), counts.astype(np.float32))
+        assert G.overflow[None] == 0
+        return {order[i]: set(order[nbr[i, :counts[i]]].tolist()) for i in range(n)}
+
+    return P, G, lists
+
+
+@pytest.mark.parametrize("masked", [False, True])
+def test_skin_lists_stay_exact_while_particles_move_less_than_half_the_skin(masked):
+    """Candidates collected once; the particles then move (each by up to 0.49 skin,
+    in random directions, so pairs approach by up to 0.98 skin) without a new sort:
+    the filtered lists equal brute force at the new positions. A filter that read the
+    positions of the collect, or candidates collected at h rather than h + skin,
+    would miss the pairs that came closer."""
+    rng = np.random.default_rng(5)
+    x0 = rng.uniform(0.02, 0.38, size=(2000, 3))
+    P, G, lists = _skin_grid(x0, masked)
+    order = P.model.obj.to_numpy()
+    _compare(x0, lists())
+    step = rng.normal(size=x0.shape)
+    step *= (0.49 * SKIN * rng.uniform(0.5, 1.0, size=(len(x0), 1))
+             / np.linalg.norm(step, axis=1, keepdims=True))
+    x1 = x0 + step
+    P.state.x.from_numpy(x1[order].astype(np.float32))
+    got = lists()
+    _compare(x1, got)
+    # the motion changed the lists, so the test saw pairs that entered the support
+    _, _, before = _skin_grid(x0, masked)
+    assert sum(len(got[i] - before()[i]) for i in range(0, 2000, 50)) > 0
+
+    @ti.kernel
+    def moved(out: ti.types.ndarray()):
+        for i in range(P.n):
+            out[i] = G.moved_sq(i, P.state.x[i])
+
+    d2 = np.zeros(P.n, np.float32)
+    moved(d2)
+    assert np.allclose(np.sqrt(d2), np.linalg.norm(step[order], axis=1), rtol=1e-4, atol=1e-7)
+
+
+def test_masked_gather_matches_the_branching_one():
+    """The branch-free list append and kernel give the lists and sums of the plain ones."""
+    from icemelt.sph.kernels import cubic, cubic_masked
+
+    rng = np.random.default_rng(6)
+    x = rng.uniform(0.0, 0.4, size=(1500, 3))
+    P = _particles(x)
+    n = P.n
+    G = NeighborGrid([0, 0, 0], [0.4, 0.4, 0.4], H, n, cells_per_h=2, max_neighbors=128)
+    G.build(P.state.x, n)
+    fields, scratch = P.reordered
+    G.reorder(fields, scratch, n)
+    plain, masked = ti.field(ti.f32, n), ti.field(ti.f32, n)
+
+    @ti.func
+    def w_task(i, j, r_vec, r2, acc: ti.template()):
+        acc += cubic(r2, H)
+
+    @ti.func
+    def w_masked(i, j, r_vec, r2, acc: ti.template()):
+        acc += cubic_masked(r2, H)
+
+    @ti.kernel
+    def run(masked_pass: ti.template(), out: ti.template()):
+        for i in range(n):
+            c = 0.0
+            if ti.static(masked_pass):
+                G.gather_masked(i, P.state.x, H, w_masked, c)
+            else:
+                G.gather(i, P.state.x, H, w_task, c)
+            out[i] = c
+
+    run(False, plain)
+    lists_plain = G.nbr.to_numpy().reshape(n, -1).copy(), G.nbr_count.to_numpy().copy()
+    run(True, masked)
+    counts = G.nbr_count.to_numpy()
+    assert np.array_equal(counts, lists_plain[1])
+    nbr = G.nbr.to_numpy().reshape(n, -1)
+    for i in range(n):
+        assert np.array_equal(nbr[i, :counts[i]], lists_plain[0][i, :counts[i]])
+    assert np.allclose(masked.to_numpy(), plain.to_numpy(), rtol=1e-5, atol=0)
+    assert plain.to_numpy().min() > 0
+
+
 def test_no_out_of_range_access_in_debug_mode(tmp_path):
     """Bounds-checked run (Taichi debug mode) with particles at, past and far from the walls."""
     code = textwrap.dedent("""
