@@ -60,7 +60,7 @@ def neighbor_capacity(ratio: float, at_two: int = 64) -> int:
 #: walked only when a particle has moved more than skin / 2 since the last walk (about
 #: every 6 steps of a dam break at the CFL limit), for candidate lists (1 + skin)^3 as
 #: long as the neighbour lists. docs/performance.md has the measurements behind it.
-NEIGHBOR_SKIN = 0.25
+NEIGHBOR_SKIN = 0.15
 
 
 def candidate_capacity(ratio: float, skin: float) -> int:
