@@ -150,27 +150,55 @@ def test_bvh_tree_is_consistent():
     corners = rng.random((500, 3, 3))
     bvh = LBVH()
     stats = bvh.build(corners)
-    n = bvh.n
-    child = bvh.child.to_numpy()[:n - 1]
-    lo, hi = bvh.box_lo.to_numpy()[:2 * n - 1], bvh.box_hi.to_numpy()[:2 * n - 1]
-    # Every node but the root is the child of exactly one internal node.
-    counts = np.bincount(child.ravel(), minlength=2 * n - 1)
+    tree = bvh.tree()
+    m, ref, lo, hi = bvh.n_nodes, tree["ref"], tree["lo"], tree["hi"]
+    # Every node but the root is the child of exactly one node, and comes after it
+    # (depth first: child a right after its parent).
+    counts = np.bincount(ref[ref >= 0], minlength=m)
     assert counts[0] == 0 and np.all(counts[1:] == 1)
-    # Parent boxes hold their children's boxes; the root box is the box of everything.
-    for k in (0, 1):
-        assert np.all(lo[child[:, k]] >= lo[:n - 1] - 1e-7)
-        assert np.all(hi[child[:, k]] <= hi[:n - 1] + 1e-7)
-    np.testing.assert_allclose(lo[0], corners.reshape(-1, 3).min(axis=0), atol=1e-6)
-    np.testing.assert_allclose(hi[0], corners.reshape(-1, 3).max(axis=0), atol=1e-6)
-    assert stats.n_triangles == 500 and stats.total_ms > 0
-    assert 9 <= bvh.depth < 64  # log2(500) <= levels < traversal stack size
+    assert np.all(ref[:, 0][ref[:, 0] >= 0] == np.flatnonzero(ref[:, 0] >= 0) + 1)
+    assert np.all(ref[ref >= 0] > np.nonzero(ref >= 0)[0])
+    # The leaves cover every triangle once, with at most leaf_max each.
+    leaf = ref < 0
+    covered = np.concatenate([np.arange(f, f + c) for f, c in zip(tree["first"][leaf],
+                                                                  tree["count"][leaf])])
+    np.testing.assert_array_equal(np.sort(covered), np.arange(500))
+    assert 1 <= tree["count"][leaf].min() and tree["count"][leaf].max() <= bvh.leaf_max
+    # A child's box holds its triangles (leaf) or both boxes of its record (node).
+    tri = np.asarray(corners, np.float32)[bvh.tri_id.to_numpy()[:500]]
+    for k, side in zip(*np.nonzero(leaf)):
+        f, c = tree["first"][k, side], tree["count"][k, side]
+        pts = tri[f:f + c].reshape(-1, 3)
+        assert np.all(pts >= lo[k, side]) and np.all(pts <= hi[k, side])
+    for k, side in zip(*np.nonzero(~leaf)):
+        r = ref[k, side]
+        assert np.all(lo[r] >= lo[k, side]) and np.all(hi[r] <= hi[k, side])
+    # The root's children together hold everything.
+    np.testing.assert_allclose(lo[0].min(axis=0), corners.reshape(-1, 3).min(axis=0), atol=1e-6)
+    np.testing.assert_allclose(hi[0].max(axis=0), corners.reshape(-1, 3).max(axis=0), atol=1e-6)
+    assert stats.n_triangles == 500 and stats.total_ms > 0 and stats.n_nodes == m
+    assert 7 <= bvh.depth < 64  # log2(500 / 4) <= levels < traversal stack size
+
+
+def test_bvh_any_hit_matches_brute_force():
+    rng = np.random.default_rng(5)
+    corners = rng.random((800, 1, 3)) + 0.05 * rng.standard_normal((800, 3, 3))
+    origins = rng.random((3000, 3)) * 1.6 - 0.3
+    dirs = rng.standard_normal((3000, 3))
+    bvh = LBVH()
+    bvh.build(corners)
+    for t_max in (0.05, 0.3, np.inf):
+        got = bvh.any_hits(origins, dirs, t_max)
+        np.testing.assert_array_equal(got, bvh.any_hits(origins, dirs, t_max, brute=True))
+        _, t = bvh.closest_hits_brute(origins, dirs)
+        np.testing.assert_array_equal(got, t < t_max)
+    assert 0.1 < bvh.any_hits(origins, dirs, 0.3).mean() < 0.9
 
 
 def test_kernels_compile_once_for_any_triangle_count_and_resolution():
     from icemelt.render.pathtracer import bvh as bvh_mod, integrator
 
-    kernels = [integrator._trace, bvh_mod._morton_codes, bvh_mod._build_hierarchy,
-               bvh_mod._refit_level]
+    kernels = [integrator._trace, bvh_mod._prepare, bvh_mod._split_level, bvh_mod._gather]
     if not all(hasattr(getattr(k, "_primal", None), "compiled_kernels") for k in kernels):
         pytest.skip("this Taichi version does not expose compiled_kernels")
     for res, sub, kind in (((16, 12), 1, "ice"), ((20, 10), 4, "water"), ((8, 8), 2, "solid")):

@@ -1,178 +1,50 @@
-"""A linear BVH over triangles, built on the device (Karras 2012).
+"""A bounding volume hierarchy over triangles, rebuilt per frame (binned SAH).
 
-Build, every frame, in four passes:
+Build, every frame (:meth:`BVH.build`):
 
-1. ``_morton_codes`` (kernel): 30-bit Morton code of each triangle centroid,
-   quantised on a 1024^3 grid over the box of all centroids;
-2. sort by code: ``numpy.argsort`` on the host (stable). The codes are 4 bytes per
-   triangle, so the round trip is small next to the build; a device radix sort
-   can replace it without changing anything else;
-3. ``_gather`` + ``_build_hierarchy`` (kernels): triangles reordered by code, then
-   the binary radix tree of Karras 2012 ("Maximizing parallelism in the
-   construction of BVHs, octrees, and k-d trees", HPG 2012), one thread per
-   internal node; equal codes are told apart by their index (the paper's
-   tie-break, section 4);
-4. bottom-up refit: ``_node_depth`` (kernel) gives each internal node its depth,
-   the host buckets the nodes by depth (``numpy.argsort``, 4 bytes per node), then
-   ``_leaf_boxes`` and one ``_refit_level`` launch per level, deepest first, write
-   each node's box as the union of its children's. Karras' single-pass scheme
-   (the second thread to reach a node, told by an atomic counter, refits it) needs
-   a memory fence between the box stores and the counter that Taichi does not
-   offer on every backend: on Vulkan (lavapipe) it read stale boxes. The level
-   passes need none, cost about 30-60 launches, and give the same tree.
+1. upload the triangles; ``_prepare`` (kernel) gives each its box and box centre;
+2. top down, one ``_split_level`` launch per tree level (see
+   :mod:`icemelt.render.pathtracer.bvh_build`): every range of triangles of the
+   level is split where the surface area heuristic over 12 centroid bins per axis
+   is least, or becomes a leaf of at most ``leaf_max`` (default 4) triangles when
+   that is cheaper; the host reads one counter per level (how many ranges the next
+   level has);
+3. the host renumbers the nodes depth first (``numpy``, a few vector operations per
+   level: subtree sizes bottom up, then offsets top down), so child a follows its
+   parent in memory and the tree does not depend on thread timing;
+4. ``_gather`` (kernel) stores the triangles in leaf order.
 
-Node layout, for ``n`` triangles: internal nodes ``0 .. n-2`` (the root is 0),
-leaves ``n-1 .. 2n-2``; leaf ``n-1+i`` holds sorted triangle ``i``. With one
-triangle the root is that leaf. Arrays are Taichi ndarrays that grow by half
-when a frame has more triangles than any before, so the kernels compile once per
-process whatever the triangle count.
+About 10 ms for 20 000 triangles on 2 CPU cores. Node records (both children's boxes
+in the parent) and triangle storage are described in
+:mod:`icemelt.render.pathtracer.traversal`. Arrays are Taichi ndarrays that grow by
+half when a frame has more triangles than any before, so the kernels compile once
+per process whatever the triangle count.
 
-Triangle storage (sorted): ``tri`` (n, 6) vec3 f32 -- corners 0..2 (m) then the
-shading normal at each corner; ``tri_mat`` (n,) i32 material index; ``tri_id``
-(n,) i32 index of the triangle in the caller's input.
+Per-triangle data after a build (leaf order): ``tri`` (n, 3) vec3 -- corner 0 and
+the two edges from it (m); ``tri_nrm`` (n, 3) vec3 the shading normal at each
+corner; ``tri_mat`` (n,) i32 material index; ``tri_id`` (n,) i32 index of the
+triangle in the caller's input.
 """
 
 import logging
 import time
 from dataclasses import dataclass
-from typing import Optional, Tuple
+from typing import Dict, Optional, Tuple
 
 import numpy as np
 import taichi as ti
 
+from icemelt.render.pathtracer.bvh_build import _gather, _prepare, _split_level
 from icemelt.render.pathtracer.traversal import (  # noqa: F401  (re-exported)
-    INF, STACK_SIZE, _query_brute, _query_bvh, closest_hit, intersect_triangle)
+    DEPTH_CAP, INF, LEAF_BITS, STACK_SIZE, _query_brute, _query_bvh, any_hit, closest_hit,
+    intersect_triangle)
 
 log = logging.getLogger(__name__)
 
 vec3 = ti.math.vec3
-ivec2 = ti.math.ivec2
+ivec4 = ti.math.ivec4
 _GROWTH = 1.5
-
-
-# ----------------------------------------------------------------- build kernels
-
-
-@ti.func
-def _expand_bits(v: ti.u32) -> ti.u32:
-    """Spread the low 10 bits of ``v`` to every third bit (bit i -> bit 3i)."""
-    v = (v * ti.u32(0x00010001)) & ti.u32(0xFF0000FF)
-    v = (v * ti.u32(0x00000101)) & ti.u32(0x0F00F00F)
-    v = (v * ti.u32(0x00000011)) & ti.u32(0xC30C30C3)
-    v = (v * ti.u32(0x00000005)) & ti.u32(0x49249249)
-    return v
-
-
-@ti.kernel
-def _morton_codes(tri: ti.types.ndarray(dtype=vec3, ndim=2), n: ti.i32, lo: vec3,
-                  inv_extent: vec3, codes: ti.types.ndarray(dtype=ti.i32, ndim=1)):
-    for i in range(n):
-        c = (tri[i, 0] + tri[i, 1] + tri[i, 2]) / 3.0
-        q = ti.math.clamp((c - lo) * inv_extent * 1024.0, 0.0, 1023.0)
-        code = (_expand_bits(ti.cast(q.x, ti.u32)) << ti.u32(2)) \
-            | (_expand_bits(ti.cast(q.y, ti.u32)) << ti.u32(1)) \
-            | _expand_bits(ti.cast(q.z, ti.u32))
-        codes[i] = ti.cast(code, ti.i32)
-
-
-@ti.kernel
-def _gather(n: ti.i32, order: ti.types.ndarray(dtype=ti.i32, ndim=1),
-            tri_in: ti.types.ndarray(dtype=vec3, ndim=2),
-            mat_in: ti.types.ndarray(dtype=ti.i32, ndim=1),
-            codes_in: ti.types.ndarray(dtype=ti.i32, ndim=1),
-            tri: ti.types.ndarray(dtype=vec3, ndim=2),
-            tri_mat: ti.types.ndarray(dtype=ti.i32, ndim=1),
-            tri_id: ti.types.ndarray(dtype=ti.i32, ndim=1),
-            codes: ti.types.ndarray(dtype=ti.i32, ndim=1)):
-    for i in range(n):
-        src = order[i]
-        for k in ti.static(range(6)):
-            tri[i, k] = tri_in[src, k]
-        tri_mat[i] = mat_in[src]
-        tri_id[i] = src
-        codes[i] = codes_in[src]
-
-
-@ti.func
-def _delta(codes: ti.template(), n: ti.i32, i: ti.i32, j: ti.i32) -> ti.i32:
-    """Length of the common prefix of keys i and j; -1 when j is out of range."""
-    r = -1
-    if 0 <= j < n:
-        ci = codes[i]
-        cj = codes[j]
-        if ci == cj:
-            r = 32 + ti.math.clz(i ^ j)
-        else:
-            r = ti.math.clz(ci ^ cj)
-    return r
-
-
-@ti.kernel
-def _build_hierarchy(codes: ti.types.ndarray(dtype=ti.i32, ndim=1), n: ti.i32,
-                     child: ti.types.ndarray(dtype=ivec2, ndim=1),
-                     parent: ti.types.ndarray(dtype=ti.i32, ndim=1)):
-    parent[0] = -1
-    for i in range(n - 1):
-        # Direction of the range: towards the neighbour with the longer prefix.
-        d = 1 if _delta(codes, n, i, i + 1) > _delta(codes, n, i, i - 1) else -1
-        d_min = _delta(codes, n, i, i - d)
-        l_max = 2
-        while _delta(codes, n, i, i + l_max * d) > d_min:
-            l_max *= 2
-        l = 0
-        t = l_max // 2
-        while t >= 1:
-            if _delta(codes, n, i, i + (l + t) * d) > d_min:
-                l += t
-            t //= 2
-        j = i + l * d
-        d_node = _delta(codes, n, i, j)
-        # Binary search for the split: t = ceil(l/2), ceil(l/4), ..., 1.
-        s = 0
-        t = l
-        while t > 1:
-            t = (t + 1) // 2
-            if _delta(codes, n, i, i + (s + t) * d) > d_node:
-                s += t
-        gamma = i + s * d + ti.min(d, 0)
-        left = gamma + n - 1 if ti.min(i, j) == gamma else gamma
-        right = gamma + n if ti.max(i, j) == gamma + 1 else gamma + 1
-        child[i] = ivec2(left, right)
-        parent[left] = i
-        parent[right] = i
-
-
-@ti.kernel
-def _node_depth(parent: ti.types.ndarray(dtype=ti.i32, ndim=1), n: ti.i32,
-                depth: ti.types.ndarray(dtype=ti.i32, ndim=1)):
-    for i in range(n - 1):
-        d = 0
-        p = parent[i]
-        while p >= 0:
-            d += 1
-            p = parent[p]
-        depth[i] = d
-
-
-@ti.kernel
-def _leaf_boxes(tri: ti.types.ndarray(dtype=vec3, ndim=2), n: ti.i32,
-                box_lo: ti.types.ndarray(dtype=vec3, ndim=1),
-                box_hi: ti.types.ndarray(dtype=vec3, ndim=1)):
-    for i in range(n):
-        box_lo[i + n - 1] = ti.min(tri[i, 0], tri[i, 1], tri[i, 2])
-        box_hi[i + n - 1] = ti.max(tri[i, 0], tri[i, 1], tri[i, 2])
-
-
-@ti.kernel
-def _refit_level(nodes: ti.types.ndarray(dtype=ti.i32, ndim=1), start: ti.i32, count: ti.i32,
-                 child: ti.types.ndarray(dtype=ivec2, ndim=1),
-                 box_lo: ti.types.ndarray(dtype=vec3, ndim=1),
-                 box_hi: ti.types.ndarray(dtype=vec3, ndim=1)):
-    for k in range(count):
-        i = nodes[start + k]
-        c = child[i]
-        box_lo[i] = ti.min(box_lo[c.x], box_lo[c.y])
-        box_hi[i] = ti.max(box_hi[c.x], box_hi[c.y])
+_MAX_LEVELS = 128  # > DEPTH_CAP + log2(any triangle count)
 
 
 @dataclass(frozen=True)
@@ -181,14 +53,14 @@ class BuildStats:
 
     n_triangles: int
     upload_ms: float
-    morton_ms: float
-    sort_ms: float
-    hierarchy_ms: float
-    refit_ms: float
+    split_ms: float
+    order_ms: float
+    n_nodes: int = 0
+    levels: int = 0
 
     @property
     def total_ms(self) -> float:
-        return self.upload_ms + self.morton_ms + self.sort_ms + self.hierarchy_ms + self.refit_ms
+        return self.upload_ms + self.split_ms + self.order_ms
 
 
 def smooth_corner_normals(vertices: np.ndarray, faces: np.ndarray,
@@ -212,16 +84,21 @@ def smooth_corner_normals(vertices: np.ndarray, faces: np.ndarray,
     return corner.astype(np.float32)
 
 
-class LBVH:
+class BVH:
     """Device triangle store and its BVH, rebuilt per frame with :meth:`build`.
 
-    Attributes after a build: ``n`` (triangles), ``tri``, ``tri_mat``, ``tri_id``,
-    ``child`` (n-1,) ivec2, ``box_lo``/``box_hi`` (2n-1,) vec3 m; ndarrays may be
-    longer than needed (capacity).
+    Attributes after a build: ``n`` (triangles), ``n_nodes`` (internal nodes),
+    ``depth`` (levels of internal nodes), ``nodes``, ``tri``, ``tri_nrm``,
+    ``tri_mat``, ``tri_id``; ndarrays may be longer than needed (capacity).
+    ``leaf_max`` (1 to 8): most triangles in a leaf.
     """
 
-    def __init__(self, capacity: int = 1024):
+    def __init__(self, capacity: int = 1024, leaf_max: int = 4):
+        if not 1 <= int(leaf_max) <= 1 << LEAF_BITS:
+            raise ValueError(f"leaf_max must be 1 to {1 << LEAF_BITS}, not {leaf_max}")
+        self.leaf_max = int(leaf_max)
         self.n = 0
+        self.n_nodes = 0
         self.capacity = 0
         self.bounds = (np.zeros(3, np.float32), np.zeros(3, np.float32))
         self.depth = 0
@@ -231,18 +108,19 @@ class LBVH:
         self.capacity = cap
         self._tri_in = ti.ndarray(vec3, (cap, 6))
         self._mat_in = ti.ndarray(ti.i32, cap)
-        self._codes_in = ti.ndarray(ti.i32, cap)
-        self._order = ti.ndarray(ti.i32, cap)
-        self._codes = ti.ndarray(ti.i32, cap)
-        self.tri = ti.ndarray(vec3, (cap, 6))
+        self._cen = ti.ndarray(vec3, cap)
+        self._box_lo = ti.ndarray(vec3, cap)
+        self._box_hi = ti.ndarray(vec3, cap)
+        self._idx = ti.ndarray(ti.i32, cap)
+        self._tasks = (ti.ndarray(ivec4, cap), ti.ndarray(ivec4, cap))
+        self._counters = ti.ndarray(ti.i32, _MAX_LEVELS + 1)
+        self._node_level = ti.ndarray(ti.i32, cap)
+        self._raw_nodes = ti.ndarray(ivec4, (cap, 4))
+        self.nodes = ti.ndarray(ivec4, (cap, 4))
+        self.tri = ti.ndarray(vec3, (cap, 3))
+        self.tri_nrm = ti.ndarray(vec3, (cap, 3))
         self.tri_mat = ti.ndarray(ti.i32, cap)
         self.tri_id = ti.ndarray(ti.i32, cap)
-        self.child = ti.ndarray(ivec2, cap)
-        self._parent = ti.ndarray(ti.i32, 2 * cap)
-        self._depth = ti.ndarray(ti.i32, cap)
-        self._level_nodes = ti.ndarray(ti.i32, cap)
-        self.box_lo = ti.ndarray(vec3, 2 * cap)
-        self.box_hi = ti.ndarray(vec3, 2 * cap)
 
     def build(self, corners: np.ndarray, normals: Optional[np.ndarray] = None,
               materials: Optional[np.ndarray] = None) -> BuildStats:
@@ -263,89 +141,151 @@ class LBVH:
         mats = (np.zeros(n, np.int32) if materials is None
                 else np.asarray(materials, dtype=np.int32).reshape(n))
         self.n = n
+        self.n_nodes = 0
+        self.depth = 0
         if n == 0:
-            return BuildStats(0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            return BuildStats(0, 0.0, 0.0, 0.0)
         if n > self.capacity:
             self._allocate(max(n, int(self.capacity * _GROWTH) + 1))
             log.debug("BVH capacity grown to %d triangles", self.capacity)
-        packed = np.zeros((self.capacity, 6, 3), np.float32)
+        packed = np.empty((self.capacity, 6, 3), np.float32)
         packed[:n, :3] = corners
         packed[:n, 3:] = normals
+        packed[n:] = 0.0
         mat_pad = np.zeros(self.capacity, np.int32)
         mat_pad[:n] = mats
         self._tri_in.from_numpy(packed)
         self._mat_in.from_numpy(mat_pad)
-        centroids = corners.mean(axis=1)
-        lo = centroids.min(axis=0)
-        ext = np.maximum(centroids.max(axis=0) - lo, 1e-12)
-        self.bounds = (corners.reshape(-1, 3).min(axis=0), corners.reshape(-1, 3).max(axis=0))
+        flat = corners.reshape(-1, 3)
+        self.bounds = (flat.min(axis=0), flat.max(axis=0))
+        _prepare(self._tri_in, n, self._cen, self._box_lo, self._box_hi, self._idx)
         ti.sync()
         t1 = time.perf_counter()
-        _morton_codes(self._tri_in, n, vec3(*lo), vec3(*(1.0 / ext)), self._codes_in)
-        codes = self._codes_in.to_numpy()[:n]
+        levels = self._split(n)
         t2 = time.perf_counter()
-        order = np.zeros(self.capacity, np.int32)
-        order[:n] = np.argsort(codes, kind="stable")
-        self._order.from_numpy(order)
+        self._order(n)
+        _gather(n, self._idx, self._tri_in, self._mat_in, self.tri, self.tri_nrm,
+                self.tri_mat, self.tri_id)
+        ti.sync()
         t3 = time.perf_counter()
-        _gather(n, self._order, self._tri_in, self._mat_in, self._codes_in,
-                self.tri, self.tri_mat, self.tri_id, self._codes)
-        _build_hierarchy(self._codes, n, self.child, self._parent)
-        ti.sync()
-        t4 = time.perf_counter()
-        self._refit(n)
-        ti.sync()
-        t5 = time.perf_counter()
         ms = lambda a, b: 1e3 * (b - a)  # noqa: E731
-        stats = BuildStats(n, ms(t0, t1), ms(t1, t2), ms(t2, t3), ms(t3, t4), ms(t4, t5))
-        log.debug("BVH over %d triangles built in %.1f ms", n, stats.total_ms)
+        stats = BuildStats(n, ms(t0, t1), ms(t1, t2), ms(t2, t3), self.n_nodes, levels)
+        log.debug("BVH over %d triangles (%d nodes, %d levels) built in %.1f ms", n,
+                  self.n_nodes, levels, stats.total_ms)
         return stats
 
-    def _refit(self, n: int) -> None:
-        """Boxes of all nodes, level by level from the deepest (see the module docstring)."""
-        _leaf_boxes(self.tri, n, self.box_lo, self.box_hi)
-        if n < 2:
-            return
-        _node_depth(self._parent, n, self._depth)
-        depth = self._depth.to_numpy()[:n - 1]
-        order = np.zeros(self.capacity, np.int32)
-        order[:n - 1] = np.argsort(-depth, kind="stable")
-        self._level_nodes.from_numpy(order)
-        per_level = np.bincount(depth)
-        start = 0
-        for d in range(len(per_level) - 1, -1, -1):
-            count = int(per_level[d])
-            if count:
-                _refit_level(self._level_nodes, start, count, self.child, self.box_lo, self.box_hi)
-            start += count
-        self.depth = len(per_level)
+    def _split(self, n: int) -> int:
+        """Top-down SAH splits, one launch per level; returns the number of levels."""
+        if n == 1:  # the root is a leaf: give node 0 the same leaf on both sides
+            return 0
+        counters = np.zeros(_MAX_LEVELS + 1, np.int32)
+        counters[0] = 1  # node 0, the root, is taken
+        self._counters.from_numpy(counters)
+        tasks = np.zeros((self.capacity, 4), np.int32)
+        tasks[0] = (-1, 0, 0, n)
+        self._tasks[0].from_numpy(tasks)
+        n_tasks, level = 1, 0
+        while n_tasks > 0:
+            if level >= _MAX_LEVELS:
+                raise RuntimeError("BVH build did not finish")  # cannot happen (DEPTH_CAP)
+            src, dst = self._tasks[level % 2], self._tasks[(level + 1) % 2]
+            _split_level(src, n_tasks, level, dst, self._counters, self._cen, self._box_lo,
+                         self._box_hi, self._idx, self._raw_nodes, self._node_level,
+                         self.leaf_max)
+            counters = self._counters.to_numpy()
+            n_tasks = int(counters[1 + level])
+            level += 1
+        self.n_nodes = int(counters[0])
+        self.depth = level - 1
+        return level
 
-    def _rays(self, origins, dirs) -> Tuple[ti.Ndarray, ti.Ndarray, ti.Ndarray, ti.Ndarray]:
+    def _order(self, n: int) -> None:
+        """Nodes depth first (child a right after its parent), refs renumbered to match."""
+        if n == 1:
+            lo, hi = self.bounds
+            rec = np.zeros((self.capacity, 4, 4), np.int32)
+            for side in (0, 2):
+                rec[0, side, :3] = lo.view(np.int32)
+                rec[0, side + 1, :3] = hi.view(np.int32)
+                rec[0, side, 3] = -1  # leaf: first 0, count 1
+            self.n_nodes, self.depth = 1, 1
+            self.nodes.from_numpy(rec)
+            return
+        m = self.n_nodes
+        raw = self._raw_nodes.to_numpy()
+        level = self._node_level.to_numpy()[:m]
+        a, b = raw[:m, 0, 3], raw[:m, 2, 3]
+        by_level = np.argsort(level, kind="stable")
+        bounds = np.searchsorted(level[by_level], np.arange(level.max() + 2))
+        groups = [by_level[bounds[i]:bounds[i + 1]] for i in range(len(bounds) - 1)]
+        size = np.ones(m, np.int64)  # internal nodes in each subtree
+        for ks in reversed(groups):
+            ka, kb = a[ks], b[ks]
+            size[ks] += (np.where(ka >= 0, size[np.maximum(ka, 0)], 0)
+                         + np.where(kb >= 0, size[np.maximum(kb, 0)], 0))
+        dfs = np.zeros(m, np.int64)
+        for ks in groups:
+            ka, kb = a[ks], b[ks]
+            ha, hb = ka >= 0, kb >= 0
+            dfs[ka[ha]] = dfs[ks[ha]] + 1
+            left = np.where(ha, size[np.maximum(ka, 0)], 0)
+            dfs[kb[hb]] = (dfs[ks] + 1 + left)[hb]
+        out = np.zeros_like(raw)
+        out[dfs] = raw[:m]
+        for side in (0, 2):
+            r = out[:m, side, 3]
+            out[:m, side, 3] = np.where(r >= 0, dfs[np.maximum(r, 0)], r)
+        self.nodes.from_numpy(out)
+
+    def tree(self) -> Dict[str, np.ndarray]:
+        """The node records as numpy arrays (for checks): ``lo``, ``hi`` (m, 2, 3)
+        float32 boxes of children a and b, ``ref`` (m, 2) int32 their refs; leaves
+        as ``first``/``count`` (m, 2), -1/0 where the child is a node."""
+        raw = self.nodes.to_numpy()[:self.n_nodes]
+        rec = raw[:, [0, 2]]
+        lo = np.ascontiguousarray(rec[..., :3]).view(np.float32)
+        hi = np.ascontiguousarray(raw[:, [1, 3], :3]).view(np.float32)
+        ref = rec[..., 3]
+        code = np.where(ref < 0, ~ref, 0)
+        leaf = ref < 0
+        return {"lo": lo, "hi": hi, "ref": ref,
+                "first": np.where(leaf, code >> LEAF_BITS, -1),
+                "count": np.where(leaf, (code & ((1 << LEAF_BITS) - 1)) + 1, 0)}
+
+    def _query(self, origins, dirs, t_max, brute: bool):
         origins = np.ascontiguousarray(origins, dtype=np.float32).reshape(-1, 3)
         dirs = np.ascontiguousarray(dirs, dtype=np.float32).reshape(-1, 3)
         m = origins.shape[0]
-        o = ti.ndarray(vec3, m)
-        d = ti.ndarray(vec3, m)
+        o, d = ti.ndarray(vec3, m), ti.ndarray(vec3, m)
         o.from_numpy(origins)
         d.from_numpy(dirs)
-        return o, d, ti.ndarray(ti.i32, m), ti.ndarray(ti.f32, m)
+        hid, ht, hany = ti.ndarray(ti.i32, m), ti.ndarray(ti.f32, m), ti.ndarray(ti.i32, m)
+        t_max = float(min(t_max, INF))
+        if brute:
+            _query_brute(self.tri, self.tri_id, self.n, o, d, t_max, hid, ht, hany)
+        else:
+            _query_bvh(self.nodes, self.tri, self.tri_id, self.n, o, d, t_max, hid, ht, hany)
+        t = ht.to_numpy().astype(np.float64)
+        t[t >= INF] = np.inf
+        return hid.to_numpy(), t, hany.to_numpy().astype(bool)
 
-    def closest_hits(self, origins: np.ndarray, dirs: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    def closest_hits(self, origins: np.ndarray, dirs: np.ndarray,
+                     t_max: float = np.inf) -> Tuple[np.ndarray, np.ndarray]:
         """Closest hit per ray through the tree: (triangle index in the build input, -1 on a
         miss; t, inf on a miss). origins, dirs: (m, 3) float (m, and any length)."""
-        o, d, hid, ht = self._rays(origins, dirs)
-        _query_bvh(self.tri, self.tri_id, self.child, self.box_lo, self.box_hi, self.n,
-                   o, d, hid, ht)
-        return hid.to_numpy(), _inf(ht.to_numpy())
+        return self._query(origins, dirs, t_max, False)[:2]
 
-    def closest_hits_brute(self, origins: np.ndarray, dirs: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    def closest_hits_brute(self, origins: np.ndarray, dirs: np.ndarray,
+                           t_max: float = np.inf) -> Tuple[np.ndarray, np.ndarray]:
         """As :meth:`closest_hits`, testing every triangle (the reference for the tree)."""
-        o, d, hid, ht = self._rays(origins, dirs)
-        _query_brute(self.tri, self.tri_id, self.n, o, d, hid, ht)
-        return hid.to_numpy(), _inf(ht.to_numpy())
+        return self._query(origins, dirs, t_max, True)[:2]
+
+    def any_hits(self, origins: np.ndarray, dirs: np.ndarray, t_max: float = np.inf,
+                 brute: bool = False) -> np.ndarray:
+        """(m,) bool: whether each ray meets a triangle at t in (0, t_max), by the
+        any-hit walk of shadow rays (``brute``: by testing every triangle)."""
+        return self._query(origins, dirs, t_max, brute)[2]
 
 
-def _inf(t: np.ndarray) -> np.ndarray:
-    t = t.astype(np.float64)
-    t[t >= INF] = np.inf
-    return t
+#: The former name (a linear BVH), kept for callers.
+LBVH = BVH

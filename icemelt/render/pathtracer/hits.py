@@ -1,29 +1,31 @@
 """Scene queries of the path tracer (Taichi funcs): the closest surface along a ray
-(triangles of the LBVH plus the analytic ground plane) and the transmittance of a
-shadow ray towards the sun, straight through dielectrics when asked (Fresnel
-transmission 1 - F per interface, Beer-Lambert absorption between them).
+(triangles of the BVH plus the analytic ground plane) and the transmittance of a
+shadow ray towards the sun: 0 or 1 by an any-hit walk when dielectrics block the
+sun, else straight through dielectrics (Fresnel transmission 1 - F per interface,
+Beer-Lambert absorption between them) by a chain of closest hits, ended by the
+first opaque one.
 """
 import taichi as ti
 
-from icemelt.render.pathtracer.bvh import INF, closest_hit
+from icemelt.render.pathtracer.traversal import INF, any_hit, closest_hit
 from icemelt.render.pathtracer.materials import MAT_AIR, MAT_GROUND, TYPE_DIELECTRIC, fresnel_dielectric
 
 MAX_SHADOW_CROSSINGS = 8
 
 
 @ti.func
-def hit_scene(tri: ti.template(), tri_mat: ti.template(), child: ti.template(),
-               box_lo: ti.template(), box_hi: ti.template(), n_tri: ti.i32,
-               ground_on: ti.i32, ground_z: ti.f32, o, d, t_max: ti.f32):
+def hit_scene(nodes: ti.template(), tri: ti.template(), tri_nrm: ti.template(),
+              tri_mat: ti.template(), n_tri: ti.i32, ground_on: ti.i32, ground_z: ti.f32,
+              o, d, t_max: ti.f32):
     """Closest surface: (material, t, geometric normal, shading normal); material -1 on a miss."""
-    i, t, u, v = closest_hit(tri, child, box_lo, box_hi, n_tri, o, d, t_max)
+    i, t, u, v = closest_hit(nodes, tri, n_tri, o, d, t_max)
     mat = -1
     ng = ti.Vector([0.0, 0.0, 1.0])
     ns = ng
     if i >= 0:
         mat = tri_mat[i]
-        ng = (tri[i, 1] - tri[i, 0]).cross(tri[i, 2] - tri[i, 0]).normalized()
-        ns = ((1.0 - u - v) * tri[i, 3] + u * tri[i, 4] + v * tri[i, 5]).normalized()
+        ng = tri[i, 1].cross(tri[i, 2]).normalized()
+        ns = ((1.0 - u - v) * tri_nrm[i, 0] + u * tri_nrm[i, 1] + v * tri_nrm[i, 2]).normalized()
     if ground_on != 0 and d.z != 0.0:
         tg = (ground_z - o.z) / d.z
         if 0.0 < tg < t:
@@ -40,23 +42,27 @@ def exp_vec(v):
 
 
 @ti.func
-def shadow(tri: ti.template(), tri_mat: ti.template(), child: ti.template(),
-            box_lo: ti.template(), box_hi: ti.template(), n_tri: ti.i32, ground_on: ti.i32,
-            ground_z: ti.f32, mats: ti.template(), o, d, medium: ti.i32, eps: ti.f32,
-            transparent: ti.i32):
+def shadow(nodes: ti.template(), tri: ti.template(), tri_nrm: ti.template(),
+           tri_mat: ti.template(), n_tri: ti.i32, ground_on: ti.i32, ground_z: ti.f32,
+           mats: ti.template(), o, d, medium: ti.i32, eps: ti.f32, transparent: ti.i32):
     """Transmittance towards the sun along o + t d: (vec3, 1 if it crossed a dielectric)."""
     tr = ti.Vector([1.0, 1.0, 1.0])
     through = 0
     cur = medium
     k = 0
+    if transparent == 0:  # blocked or not: the ground plane, then any triangle
+        k = MAX_SHADOW_CROSSINGS + 1
+        if ground_on != 0 and d.z != 0.0 and (ground_z - o.z) / d.z > 0.0:
+            tr = ti.Vector([0.0, 0.0, 0.0])
+        elif any_hit(nodes, tri, n_tri, o, d, INF) != 0:
+            tr = ti.Vector([0.0, 0.0, 0.0])
     while k <= MAX_SHADOW_CROSSINGS:
-        mat, t, ng, _ns = hit_scene(tri, tri_mat, child, box_lo, box_hi, n_tri,
-                                     ground_on, ground_z, o, d, INF)
+        mat, t, ng, _ns = hit_scene(nodes, tri, tri_nrm, tri_mat, n_tri, ground_on, ground_z,
+                                    o, d, INF)
         if mat < 0:
             break
         props = mats[mat, 3]
-        if transparent == 0 or ti.cast(props.x, ti.i32) != TYPE_DIELECTRIC \
-                or k == MAX_SHADOW_CROSSINGS:
+        if ti.cast(props.x, ti.i32) != TYPE_DIELECTRIC or k == MAX_SHADOW_CROSSINGS:
             tr = ti.Vector([0.0, 0.0, 0.0])
             break
         tr *= exp_vec(-mats[cur, 2] * t)

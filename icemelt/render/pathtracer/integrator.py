@@ -24,7 +24,7 @@ each interface and Beer-Lambert absorption inside -- an approximation that lets
 the sun light the floor of a pool (exact caustics from a 0.5 degree sun would need
 far more samples). Otherwise dielectrics block the sun.
 
-Geometry lives in an :class:`~.bvh.LBVH` of every triangle of the frame plus an
+Geometry lives in a :class:`~.bvh.BVH` of every triangle of the frame plus an
 analytic ground plane z = height. Kernels take only ndarrays and scalars, so they
 compile once per process for any triangle count or resolution.
 """
@@ -35,7 +35,7 @@ from typing import Iterable, Optional, Sequence, Tuple
 import numpy as np
 import taichi as ti
 
-from icemelt.render.pathtracer.bvh import INF, LBVH, BuildStats, smooth_corner_normals
+from icemelt.render.pathtracer.bvh import BVH, INF, BuildStats, smooth_corner_normals
 from icemelt.render.pathtracer.hits import exp_vec as _exp_vec
 from icemelt.render.pathtracer.hits import hit_scene as _hit_scene
 from icemelt.render.pathtracer.hits import shadow as _shadow
@@ -50,7 +50,7 @@ from icemelt.render.pathtracer.tonemap import to_srgb8
 log = logging.getLogger(__name__)
 
 vec3 = ti.math.vec3
-ivec2 = ti.math.ivec2
+ivec4 = ti.math.ivec4
 #: First bounce at which Russian roulette may end a path (as Mitsuba's rr_depth 5):
 #: earlier, a survival of about 0.5 after the ground leaves speckle inside the ice.
 RR_START = 5
@@ -64,11 +64,10 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
            albedo_acc: ti.types.ndarray(dtype=vec3, ndim=2),
            normal_acc: ti.types.ndarray(dtype=vec3, ndim=2),
            clamped: ti.types.ndarray(dtype=ti.f32, ndim=1),
+           nodes: ti.types.ndarray(dtype=ivec4, ndim=2),
            tri: ti.types.ndarray(dtype=vec3, ndim=2),
-           tri_mat: ti.types.ndarray(dtype=ti.i32, ndim=1),
-           child: ti.types.ndarray(dtype=ivec2, ndim=1),
-           box_lo: ti.types.ndarray(dtype=vec3, ndim=1),
-           box_hi: ti.types.ndarray(dtype=vec3, ndim=1), n_tri: ti.i32,
+           tri_nrm: ti.types.ndarray(dtype=vec3, ndim=2),
+           tri_mat: ti.types.ndarray(dtype=ti.i32, ndim=1), n_tri: ti.i32,
            mats: ti.types.ndarray(dtype=vec3, ndim=2),
            sky: ti.types.ndarray(dtype=vec3, ndim=2), sky_rot: ti.f32,
            eye: vec3, basis: ti.math.mat3, film: ti.math.vec4,
@@ -105,8 +104,8 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
             aov_open = 1  # first-hit albedo and normal not written yet
             depth = 0
             while depth < max_depth:
-                mat, t, ng, ns = _hit_scene(tri, tri_mat, child, box_lo, box_hi, n_tri,
-                                            ground_on, ground_z, o, d, INF)
+                mat, t, ng, ns = _hit_scene(nodes, tri, tri_nrm, tri_mat, n_tri, ground_on,
+                                            ground_z, o, d, INF)
                 if mat < 0:
                     sky_l = sky_radiance(sky, d, sky_rot)
                     radiance += beta * sky_l
@@ -176,7 +175,7 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
                         if wl.dot(ngf) > 0.0:
                             f_cos, pdf_b = opaque_eval(kd, ks, rough, nsf, wo, wl)
                             if f_cos.max() > 0.0:
-                                tr, through = _shadow(tri, tri_mat, child, box_lo, box_hi, n_tri,
+                                tr, through = _shadow(nodes, tri, tri_nrm, tri_mat, n_tri,
                                                       ground_on, ground_z, mats, o, wl, m_top,
                                                       eps, transparent_shadows)
                                 w = 1.0 if through != 0 else power_heuristic(sun_pdf, pdf_b)
@@ -208,9 +207,10 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
                 ti.atomic_add(clamped[1], (radiance * (1.0 - clamp / peak)).sum())
                 radiance *= clamp / peak
             total += radiance
-        accum[y, x] += total
-        albedo_acc[y, x] += total_albedo
-        normal_acc[y, x] += total_normal
+        # Plain stores (one thread per pixel): ``+=`` would compile to atomic adds.
+        accum[y, x] = accum[y, x] + total
+        albedo_acc[y, x] = albedo_acc[y, x] + total_albedo
+        normal_acc[y, x] = normal_acc[y, x] + total_normal
 
 
 class PathTracer:
@@ -231,7 +231,7 @@ class PathTracer:
         self.resolution = tuple(int(v) for v in (resolution or render.resolution))
         w, h = self.resolution
         self.camera = camera_frame(render.camera, self.resolution, self.lo, self.hi)
-        self.bvh = LBVH()
+        self.bvh = BVH()
         self._mats = ti.ndarray(vec3, material_table(render).shape[:2])
         self._mats.from_numpy(material_table(render))
         img = sky_image(render.sky, resolve)
@@ -302,7 +302,8 @@ class PathTracer:
         left = int(spp)
         while left > 0:
             n = min(per_launch, left)
-            _trace(self._accum, self._albedo, self._normal, self._clamped, b.tri, b.tri_mat, b.child, b.box_lo, b.box_hi, b.n,
+            _trace(self._accum, self._albedo, self._normal, self._clamped, b.nodes, b.tri,
+                   b.tri_nrm, b.tri_mat, b.n,
                    self._mats, self._sky, math.radians(s.sky.rotation), eye, basis, film,
                    self._sun, self._sun_radiance, self._ground, int(s.max_depth),
                    self.samples, n, int(s.seed), float(self.eps),
