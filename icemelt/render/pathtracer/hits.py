@@ -65,7 +65,9 @@ def shadow(nodes: ti.template(), tri: ti.template(), tri_nrm: ti.template(),
         if ti.cast(props.x, ti.i32) != TYPE_DIELECTRIC or k == MAX_SHADOW_CROSSINGS:
             tr = ti.Vector([0.0, 0.0, 0.0])
             break
-        tr *= exp_vec(-mats[cur, 2] * t)
+        sigma = mats[cur, 2]
+        if sigma.max() > 0.0:
+            tr *= exp_vec(-sigma * t)
         cos_i = ti.abs(d.dot(ng))
         front = d.dot(ng) < 0.0
         f = 0.0

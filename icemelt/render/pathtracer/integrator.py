@@ -120,7 +120,9 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
                             w = 0.0
                         radiance += beta * sun_radiance * w
                     break
-                beta *= _exp_vec(-mats[m_top, 2] * t)
+                sigma = mats[m_top, 2]
+                if sigma.max() > 0.0:  # absorbing medium (air has none)
+                    beta *= _exp_vec(-sigma * t)
                 p = o + t * d
                 front = d.dot(ng) < 0.0
                 ngf = ng if front else -ng

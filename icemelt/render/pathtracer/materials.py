@@ -131,8 +131,11 @@ def opaque_eval(kd, ks, roughness: ti.f32, n, wo, wi):
     pdf = 0.0
     n_l = n.dot(wi)
     n_v = n.dot(wo)
-    if n_l > 0.0 and n_v > 0.0:
-        p_spec = _lobe_probability(kd, ks)
+    p_spec = _lobe_probability(kd, ks)
+    if n_l > 0.0 and n_v > 0.0 and p_spec <= 0.0:  # Lambert only: no microfacet terms
+        f_cos = kd * (INV_PI * n_l)
+        pdf = n_l * INV_PI
+    elif n_l > 0.0 and n_v > 0.0:
         alpha = roughness * roughness
         h = (wo + wi).normalized()
         n_h = ti.max(n.dot(h), 0.0)

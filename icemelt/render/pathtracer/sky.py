@@ -137,24 +137,28 @@ def sky_image(sky, resolve=None) -> np.ndarray:
 
 @ti.func
 def sky_radiance(sky: ti.template(), d, rotation: ti.f32):
-    """Bilinear lookup of the equirectangular ``sky`` (H, W) vec3 in direction unit d."""
+    """Bilinear lookup of the equirectangular ``sky`` (H, W) vec3 in direction unit d
+    (a 1 x 1 image, the uniform sky, is returned without the lookup)."""
     rows = sky.shape[0]
     cols = sky.shape[1]
-    phi = ti.atan2(d.y, d.x) - rotation
-    u = phi / (2.0 * math.pi)
-    u = u - ti.floor(u)
-    v = ti.acos(ti.math.clamp(d.z, -1.0, 1.0)) / math.pi
-    x = u * cols - 0.5
-    y = ti.math.clamp(v * rows - 0.5, 0.0, rows - 1.0)
-    x0f = ti.floor(x)
-    y0f = ti.floor(y)
-    fx = x - x0f
-    fy = y - y0f
-    x0 = ti.cast(x0f, ti.i32) % cols
-    x0 = x0 + cols if x0 < 0 else x0
-    x1 = (x0 + 1) % cols
-    y0 = ti.cast(y0f, ti.i32)
-    y1 = ti.min(y0 + 1, rows - 1)
-    top = sky[y0, x0] * (1.0 - fx) + sky[y0, x1] * fx
-    bot = sky[y1, x0] * (1.0 - fx) + sky[y1, x1] * fx
-    return top * (1.0 - fy) + bot * fy
+    out = sky[0, 0]
+    if rows > 1 or cols > 1:
+        phi = ti.atan2(d.y, d.x) - rotation
+        u = phi / (2.0 * math.pi)
+        u = u - ti.floor(u)
+        v = ti.acos(ti.math.clamp(d.z, -1.0, 1.0)) / math.pi
+        x = u * cols - 0.5
+        y = ti.math.clamp(v * rows - 0.5, 0.0, rows - 1.0)
+        x0f = ti.floor(x)
+        y0f = ti.floor(y)
+        fx = x - x0f
+        fy = y - y0f
+        x0 = ti.cast(x0f, ti.i32) % cols
+        x0 = x0 + cols if x0 < 0 else x0
+        x1 = (x0 + 1) % cols
+        y0 = ti.cast(y0f, ti.i32)
+        y1 = ti.min(y0 + 1, rows - 1)
+        top = sky[y0, x0] * (1.0 - fx) + sky[y0, x1] * fx
+        bot = sky[y1, x0] * (1.0 - fx) + sky[y1, x1] * fx
+        out = top * (1.0 - fy) + bot * fy
+    return out

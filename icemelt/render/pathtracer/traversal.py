@@ -86,11 +86,21 @@ def _ray_box(lo_bits, hi_bits, inv_d, o_inv, t_max: ti.f32) -> ti.f32:
     o_inv = o * inv_d, so each slab is one multiply-add."""
     t0 = _bits(lo_bits) * inv_d - o_inv
     t1 = _bits(hi_bits) * inv_d - o_inv
-    t_near = ti.min(t0, t1)
-    t_far = ti.max(t0, t1)
-    enter = ti.max(t_near.x, t_near.y, t_near.z, 0.0)
-    leave = ti.min(t_far.x, t_far.y, t_far.z, t_max)
+    t_near = ti.select(t0 < t1, t0, t1)
+    t_far = ti.select(t0 < t1, t1, t0)
+    enter = _max(_max(t_near.x, t_near.y), _max(t_near.z, 0.0))
+    leave = _min(_min(t_far.x, t_far.y), _min(t_far.z, t_max))
     return enter if enter <= leave else INF
+
+
+@ti.func
+def _min(a, b):
+    return a if a < b else b
+
+
+@ti.func
+def _max(a, b):
+    return a if a > b else b
 
 
 @ti.func
