@@ -22,7 +22,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from icemelt.render.pathtracer.sampling import INV_PI, TWO_PI, cosine_hemisphere, to_world
+from icemelt.render.pathtracer.sampling import INV_PI, cos_sin_turn, cosine_hemisphere, to_world
 
 TYPE_OPAQUE = 0
 TYPE_DIELECTRIC = 1
@@ -159,8 +159,8 @@ def opaque_sample(kd, ks, roughness: ti.f32, n, wo, u0: ti.f32, u1: ti.f32, u2: 
         tan2 = alpha * alpha * u1 / ti.max(1.0 - u1, 1e-12)
         cos_t = 1.0 / ti.sqrt(1.0 + tan2)
         sin_t = ti.sqrt(ti.max(0.0, 1.0 - cos_t * cos_t))
-        phi = TWO_PI * u2
-        h = to_world(ti.Vector([sin_t * ti.cos(phi), sin_t * ti.sin(phi), cos_t]), n)
+        cos_p, sin_p = cos_sin_turn(u2)
+        h = to_world(ti.Vector([sin_t * cos_p, sin_t * sin_p, cos_t]), n)
         wi = reflect(-wo, h)
     else:
         wi = cosine_hemisphere(u1, u2, n)

@@ -37,6 +37,32 @@ def rand(state: ti.u32):
 
 
 @ti.func
+def cos_sin_turn(u: ti.f32):
+    """(cos, sin) of the angle 2 pi u, u in [0, 1), without libm calls: the nearest
+    quarter turn q = round(4u) and a remainder a in [-pi/4, pi/4], Taylor polynomials
+    of a to degree 10/11 (error below 1e-8, under f32 rounding), then a rotation by q
+    quarter turns (selects)."""
+    x = 4.0 * u
+    q = ti.floor(x + 0.5)
+    a = (x - q) * (0.5 * math.pi)
+    a2 = a * a
+    s = a * (1.0 + a2 * (-1.0 / 6.0 + a2 * (1.0 / 120.0 + a2 * (-1.0 / 5040.0 + a2 * (
+        1.0 / 362880.0 - a2 / 39916800.0)))))
+    c = 1.0 + a2 * (-0.5 + a2 * (1.0 / 24.0 + a2 * (-1.0 / 720.0 + a2 * (
+        1.0 / 40320.0 - a2 / 3628800.0))))
+    k = ti.cast(q, ti.i32) & 3
+    cos_v = c
+    sin_v = s
+    if k == 1:
+        cos_v, sin_v = -s, c
+    elif k == 2:
+        cos_v, sin_v = -c, -s
+    elif k == 3:
+        cos_v, sin_v = s, -c
+    return cos_v, sin_v
+
+
+@ti.func
 def onb(n):
     """Two unit tangents (t, b) with (t, b, n) right-handed (Duff et al. 2017)."""
     sign = 1.0 if n.z >= 0.0 else -1.0
@@ -57,9 +83,9 @@ def to_world(local, n):
 def cosine_hemisphere(u1: ti.f32, u2: ti.f32, n):
     """Direction about unit ``n`` with pdf cos(theta)/pi (per steradian)."""
     r = ti.sqrt(u1)
-    phi = TWO_PI * u2
+    cos_p, sin_p = cos_sin_turn(u2)
     z = ti.sqrt(ti.max(0.0, 1.0 - u1))
-    return to_world(ti.Vector([r * ti.cos(phi), r * ti.sin(phi), z]), n)
+    return to_world(ti.Vector([r * cos_p, r * sin_p, z]), n)
 
 
 @ti.func
@@ -70,8 +96,8 @@ def uniform_cone(u1: ti.f32, u2: ti.f32, axis, one_minus_cos: ti.f32):
     x = u1 * one_minus_cos  # 1 - cos(theta)
     cos_t = 1.0 - x
     sin_t = ti.sqrt(ti.max(0.0, x * (2.0 - x)))
-    phi = TWO_PI * u2
-    return to_world(ti.Vector([sin_t * ti.cos(phi), sin_t * ti.sin(phi), cos_t]), axis)
+    cos_p, sin_p = cos_sin_turn(u2)
+    return to_world(ti.Vector([sin_t * cos_p, sin_t * sin_p, cos_t]), axis)
 
 
 @ti.func
