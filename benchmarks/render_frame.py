@@ -104,8 +104,9 @@ def main(argv=None) -> int:
           f"({', '.join(f'{k} {len(m.faces)}' for k, m in meshes.items())})")
     if surface_ms is not None:
         print(f"surfaces: {surface_ms:.1f} ms per frame (both kinds)")
-    print(f"BVH build: {best.total_ms:.1f} ms (upload {best.upload_ms:.1f}, morton {best.morton_ms:.1f}, "
-          f"sort {best.sort_ms:.1f}, hierarchy {best.hierarchy_ms:.1f}, refit {best.refit_ms:.1f})")
+    print(f"BVH build: {best.total_ms:.1f} ms (upload {best.upload_ms:.1f}, SAH splits "
+          f"{best.split_ms:.1f} over {best.levels} levels, order and gather {best.order_ms:.1f}; "
+          f"{best.n_nodes} nodes)")
     print(f"frame {w}x{h} at {args.spp} spp: {seconds:.2f} s "
           f"({w * h * args.spp / seconds / 1e6:.2f} M paths/s)")
     if args.out:

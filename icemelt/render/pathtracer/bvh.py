@@ -14,8 +14,8 @@ Build, every frame (:meth:`BVH.build`):
    parent in memory and the tree does not depend on thread timing;
 4. ``_gather`` (kernel) stores the triangles in leaf order.
 
-About 10 ms for 20 000 triangles on 2 CPU cores. Node records (both children's boxes
-in the parent) and triangle storage are described in
+About 25 ms for 11 500 triangles and 35 ms for 20 000 on 2 CPU cores. Node records
+(both children's boxes in the parent) and triangle storage are described in
 :mod:`icemelt.render.pathtracer.traversal`. Arrays are Taichi ndarrays that grow by
 half when a frame has more triangles than any before, so the kernels compile once
 per process whatever the triangle count.
