@@ -22,7 +22,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from icemelt.render.pathtracer.sampling import INV_PI, TWO_PI, cosine_hemisphere, to_world
+from icemelt.render.pathtracer.sampling import INV_PI, cos_sin_turn, cosine_hemisphere, to_world
 
 TYPE_OPAQUE = 0
 TYPE_DIELECTRIC = 1
@@ -131,8 +131,11 @@ def opaque_eval(kd, ks, roughness: ti.f32, n, wo, wi):
     pdf = 0.0
     n_l = n.dot(wi)
     n_v = n.dot(wo)
-    if n_l > 0.0 and n_v > 0.0:
-        p_spec = _lobe_probability(kd, ks)
+    p_spec = _lobe_probability(kd, ks)
+    if n_l > 0.0 and n_v > 0.0 and p_spec <= 0.0:  # Lambert only: no microfacet terms
+        f_cos = kd * (INV_PI * n_l)
+        pdf = n_l * INV_PI
+    elif n_l > 0.0 and n_v > 0.0:
         alpha = roughness * roughness
         h = (wo + wi).normalized()
         n_h = ti.max(n.dot(h), 0.0)
@@ -156,8 +159,8 @@ def opaque_sample(kd, ks, roughness: ti.f32, n, wo, u0: ti.f32, u1: ti.f32, u2: 
         tan2 = alpha * alpha * u1 / ti.max(1.0 - u1, 1e-12)
         cos_t = 1.0 / ti.sqrt(1.0 + tan2)
         sin_t = ti.sqrt(ti.max(0.0, 1.0 - cos_t * cos_t))
-        phi = TWO_PI * u2
-        h = to_world(ti.Vector([sin_t * ti.cos(phi), sin_t * ti.sin(phi), cos_t]), n)
+        cos_p, sin_p = cos_sin_turn(u2)
+        h = to_world(ti.Vector([sin_t * cos_p, sin_t * sin_p, cos_t]), n)
         wi = reflect(-wo, h)
     else:
         wi = cosine_hemisphere(u1, u2, n)
