@@ -308,14 +308,6 @@ class NeighborGrid:
         self._walk(i, x, h, task, ret, 0, False)
 
     @ti.func
-    def scan_masked(self, i, x: ti.template(), h: ti.template(), task: ti.template(),
-                    ret: ti.template()):
-        """:meth:`scan` that calls ``task`` for every particle in the cells walked, also
-        those at r >= h: the task must give them zero weight without a branch on r
-        (see :meth:`gather_masked`)."""
-        self._walk(i, x, h, task, ret, 0, True)
-
-    @ti.func
     def gather(self, i, x: ti.template(), h: ti.template(), task: ti.template(), ret: ti.template()):
         """:meth:`scan` that also stores i's neighbour list for :meth:`for_each_neighbor`.
 

@@ -56,7 +56,7 @@ from typing import Tuple
 import taichi as ti
 
 from icemelt.guard import A2_FLUID, BAD_FLUID, MOVED, V2_FLUID
-from icemelt.sph.kernels import cubic_grad, cubic_masked
+from icemelt.sph.kernels import cubic, cubic_grad, cubic_masked
 from icemelt.sph.pressure import linear_eos
 from icemelt.sph.viscosity import pair_mean_viscous_force
 from icemelt.state import KIND_AIR, KIND_ICE, KIND_SOLID, KIND_WATER
@@ -196,9 +196,8 @@ class WCSPH:
 
         @ti.func
         def wall_pressure_task(i, j, r_vec, r2, acc: ti.template()):
-            # called for particles beyond h too (grid.scan_masked): every term has w = 0 there
             if self._moves(P.model.kind[j]):
-                w = cubic_masked(r2, h)
+                w = cubic(r2, h)
                 acc.w += w
                 acc.pw += P.p[j] * w
                 rho_j = P.rho[j]
@@ -282,8 +281,8 @@ class WCSPH:
             if self.active[i]:
                 self.active[i] = 0
                 acc = WallAcc(w=0.0, pw=0.0, rw=ti.Vector([0.0, 0.0, 0.0]), bw=0.0)
-                self.grid.scan_masked(i, self.P.state.x, ti.static(self.prm.h),
-                                      self._wall_pressure_task, acc)
+                self.grid.scan(i, self.P.state.x, ti.static(self.prm.h),
+                               self._wall_pressure_task, acc)
                 p = 0.0
                 if acc.w > 0.0:
                     p = (acc.pw + g.dot(acc.rw) + acc.bw) / acc.w
