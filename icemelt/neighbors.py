@@ -58,7 +58,7 @@ def neighbor_capacity(ratio: float, at_two: int = 64) -> int:
 
 #: Neighbour-list skin, as a fraction of h (module docstring): the cells are sorted and
 #: walked only when a particle has moved more than skin / 2 since the last walk (about
-#: every 6 steps of a dam break at the CFL limit), for candidate lists (1 + skin)^3 as
+#: every 5 steps of the developed dam break), for candidate lists (1 + skin)^3 (1.5x) as
 #: long as the neighbour lists. docs/performance.md has the measurements behind it.
 NEIGHBOR_SKIN = 0.15
 

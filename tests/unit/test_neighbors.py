@@ -116,6 +116,23 @@ def test_sort_is_a_permutation_into_cell_ranges():
 SKIN = 0.3 * H
 
 
+def _gather_kernel(G, P, task, masked_task):
+    """Kernel run(masked, out): out[i] = the sum of ``task`` over i's neighbours found by
+    G.gather, or of ``masked_task`` over its candidates by G.gather_masked; stores the lists."""
+
+    @ti.kernel
+    def run(masked: ti.template(), out: ti.template()):
+        for i in range(P.n):
+            c = 0.0
+            if ti.static(masked):
+                G.gather_masked(i, P.state.x, H, masked_task, c)
+            else:
+                G.gather(i, P.state.x, H, task, c)
+            out[i] = c
+
+    return run
+
+
 def _skin_grid(x, masked):
     """Particles at x, sorted into a grid with a skin, their candidates collected."""
     P = _particles(x)
@@ -141,18 +158,10 @@ def _skin_grid(x, masked):
     def masked_count_task(i, j, r_vec, r2, acc: ti.template()):
         acc += ti.select(r2 < H * H, 1.0, 0.0)
 
-    @ti.kernel
-    def gather_k():
-        for i in range(n):
-            c = 0.0
-            if ti.static(masked):
-                G.gather_masked(i, P.state.x, H, masked_count_task, c)
-            else:
-                G.gather(i, P.state.x, H, count_task, c)
-            dens[i] = c
+    gather_k = _gather_kernel(G, P, count_task, masked_count_task)
 
     def lists():
-        gather_k()
+        gather_k(masked, dens)
         order = P.model.obj.to_numpy()
         counts = G.nbr_count.to_numpy()
         nbr = G.nbr.to_numpy().reshape(n, -1)
@@ -218,16 +227,7 @@ def test_masked_gather_matches_the_branching_one():
     def w_masked(i, j, r_vec, r2, acc: ti.template()):
         acc += cubic_masked(r2, H)
 
-    @ti.kernel
-    def run(masked_pass: ti.template(), out: ti.template()):
-        for i in range(n):
-            c = 0.0
-            if ti.static(masked_pass):
-                G.gather_masked(i, P.state.x, H, w_masked, c)
-            else:
-                G.gather(i, P.state.x, H, w_task, c)
-            out[i] = c
-
+    run = _gather_kernel(G, P, w_task, w_masked)
     run(False, plain)
     lists_plain = G.nbr.to_numpy().reshape(n, -1).copy(), G.nbr_count.to_numpy().copy()
     run(True, masked)
