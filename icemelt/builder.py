@@ -53,7 +53,7 @@ CELLS_PER_H = 2
 
 def neighbor_skin(scene) -> float:
     """The neighbour-list skin (fraction of h) for ``scene``: none with sph.frozen,
-    whose particles never move (the grid is then sorted every step, at no cost)."""
+    whose particles never move (the grid is then sorted every step, as without a skin)."""
     return 0.0 if scene.sph.frozen else NEIGHBOR_SKIN
 
 

@@ -241,7 +241,7 @@ class WCSPH:
             if self._moves(kind):
                 delta = 0.0
                 self.grid.gather_masked(i, self.P.state.x, ti.static(self.prm.h),
-                                 self._density_task, delta)
+                                        self._density_task, delta)
                 delta *= ti.static(self.prm.kappa)
                 rho = self.P.model.m[i] * delta
                 self.P.rho[i] = rho
@@ -260,7 +260,7 @@ class WCSPH:
                     if self.P.model.obj[i] >= 0:
                         unused = 0.0
                         self.grid.gather_masked(i, self.P.state.x, ti.static(self.prm.h),
-                                         self._density_task, unused)
+                                                self._density_task, unused)
                 self.P.rho[i] = rho0
                 self.P.vol[i] = 1.0 * self.prm.lattice_volume
                 self.P.p[i] = 0.0

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import taichi as ti
 import trimesh
 
 from icemelt import cli
@@ -193,6 +194,29 @@ def test_bvh_any_hit_matches_brute_force():
         _, t = bvh.closest_hits_brute(origins, dirs)
         np.testing.assert_array_equal(got, t < t_max)
     assert 0.1 < bvh.any_hits(origins, dirs, 0.3).mean() < 0.9
+
+
+def test_polynomial_cosine_and_sine_of_a_turn():
+    """cos_sin_turn (the sampling routines' libm-free cos and sin of 2 pi u) against
+    numpy over [0, 1), quarter-turn boundaries included: a wrong quadrant or a
+    truncated polynomial would miss by far more than f32 rounding."""
+    from icemelt.render.pathtracer.sampling import cos_sin_turn
+
+    u = np.concatenate([np.linspace(0.0, 1.0, 4001, endpoint=False, dtype=np.float32),
+                        np.float32([0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875, 0.999999])])
+    out = np.zeros((len(u), 2), np.float32)
+
+    @ti.kernel
+    def k(u: ti.types.ndarray(), out: ti.types.ndarray()):
+        for i in range(u.shape[0]):
+            c, s = cos_sin_turn(u[i])
+            out[i, 0] = c
+            out[i, 1] = s
+
+    k(u, out)
+    phi = 2.0 * np.pi * u.astype(np.float64)
+    assert np.abs(out[:, 0] - np.cos(phi)).max() < 1e-6
+    assert np.abs(out[:, 1] - np.sin(phi)).max() < 1e-6
 
 
 def test_kernels_compile_once_for_any_triangle_count_and_resolution():
