@@ -196,6 +196,7 @@ class ModelBuilder:
             refreezing=bool(scene.heat.refreezing),
             air_theta=float(scene.air.theta), rigid_ice=rigid_on(scene),
             interface=interface, spacing=s, air_alpha=air_diffusivity(scene))
+        gather_static = thermal.enabled or rigid_on(scene)   # lists for objects too
         params = SPHParams(
             spacing=s, h=h, kappa=1.0 / (s ** 3 * lattice_kernel_sum(s, h)), sound_speed=c0,
             gravity=tuple(float(g) for g in scene.gravity),
@@ -204,10 +205,12 @@ class ModelBuilder:
             box_hi=tuple(float(c) for c in lat.inner_hi), air_theta=float(scene.air.theta),
             buoyancy_sigma=float(scene.air.buoyancy_sigma),
             buoyancy_t_max=float(scene.air.buoyancy_t_max),
-            gather_static=thermal.enabled or rigid_on(scene), rigid=rigid_on(scene),
+            gather_static=gather_static, rigid=rigid_on(scene),
             air_force_scale=1.0 / float(scene.air.mass_scale),
             air_reference_density=air_reference_density(scene),
-            air_reference_temperature=float(scene.air.temperature))
+            air_reference_temperature=float(scene.air.temperature),
+            listless_objects=not gather_static and bool(
+                ((built.particles.obj >= 0) & np.isin(built.particles.kind, (KIND_SOLID, KIND_ICE))).any()))
         rigid = rigid_params(scene, mats.rest_density[KIND_ICE] * s ** 3, params.box_lo,
                              params.box_hi) if rigid_on(scene) else None
         pad = wall_layers * s

@@ -14,9 +14,13 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
-#: Slots of StepGuard.stats.
-A2_FLUID, V2_FLUID, BAD_FLUID, BAD_ENTHALPY, V2_RIGID, BAD_RIGID, ESCAPED_RIGID, MOVED = range(8)
-N_SLOTS = 8
+#: Slots of StepGuard.stats. Of the particles' displacements d since the neighbour
+#: candidates were collected: D2_MOVED max |d|^2; D_POS + k / D_NEG + k max of d_k and
+#: of -d_k (at least 0) for axis k, the box the displacements lie in.
+(A2_FLUID, V2_FLUID, BAD_FLUID, BAD_ENTHALPY, V2_RIGID, BAD_RIGID, ESCAPED_RIGID,
+ D2_MOVED) = range(8)
+D_POS, D_NEG = 8, 11
+N_SLOTS = 14
 
 
 class SimulationBlowUp(RuntimeError):
@@ -30,9 +34,11 @@ class SimulationBlowUp(RuntimeError):
 @dataclass(frozen=True)
 class StepReport:
     """What one step's stats say: max |a| (m/s^2) and max |v| (m/s) of everything that
-    moves, the counts of bad particles per cause, and of the particles that have moved
-    more than half the neighbour skin since the candidates were collected (0 without
-    a skin)."""
+    moves, the counts of bad particles per cause, and how far the particles have moved
+    since the neighbour candidates were collected (0 without a skin): the largest
+    displacement and the diagonal of the box that holds all displacements (m), each a
+    bound on how much the distance of two particles has changed, over 2 and over 1
+    (:func:`icemelt.candidates.lists_stale`)."""
 
     a_max: float
     v_max: float
@@ -40,7 +46,8 @@ class StepReport:
     bad_enthalpy: int
     bad_rigid: int
     escaped: int
-    moved: int = 0
+    moved_max: float = 0.0
+    moved_spread: float = 0.0
 
 
 @ti.data_oriented
@@ -49,29 +56,47 @@ class StepGuard:
 
     def __init__(self):
         self.stats = ti.field(ti.i32, N_SLOTS)
+        # The stages write one 0-D field per slot, which the read packs into stats:
+        # Taichi keeps a thread-local copy of an atomic max or add into a 0-D field
+        # and combines the copies once per thread, where an atomic into an element of
+        # stats costs a contended cache line per particle (2.6 ms of the 3.7 ms of the
+        # 100k dam break's integrate pass on 2 CPU threads; docs/performance.md).
+        self._slots = [ti.field(ti.i32, ()) for _ in range(N_SLOTS)]
+
+    @ti.func
+    def reset(self, slot: ti.template()):
+        ti.static(self._slots)[slot][None] = 0
 
     @ti.func
     def max_bits(self, slot: ti.template(), value_sq):
-        """stats[slot] = max(stats[slot], bits of value_sq) (value_sq >= 0)."""
-        ti.atomic_max(self.stats[slot], ti.bit_cast(value_sq, ti.i32))
+        """slot = max(slot, bits of value_sq) (value_sq >= 0)."""
+        ti.atomic_max(ti.static(self._slots)[slot][None], ti.bit_cast(value_sq, ti.i32))
 
     @ti.func
     def count(self, slot: ti.template()):
-        ti.atomic_add(self.stats[slot], 1)
+        ti.atomic_add(ti.static(self._slots)[slot][None], 1)
 
     @ti.func
     def count_bad_enthalpy(self):
-        ti.atomic_add(self.stats[BAD_ENTHALPY], 1)
+        self.count(BAD_ENTHALPY)
+
+    @ti.kernel
+    def _pack(self):
+        for s in ti.static(range(N_SLOTS)):
+            self.stats[s] = ti.static(self._slots)[s][None]
 
     def read(self) -> StepReport:
         """Copy the stats to the host (the step's one read) as a :class:`StepReport`."""
+        self._pack()
         raw = self.stats.to_numpy().astype(np.int32)
         sq = raw.view(np.float32)
         v2 = max(sq[V2_FLUID], sq[V2_RIGID])   # float32, as the particles' speeds
+        box = sq[D_POS:D_POS + 3].astype(np.float64) + sq[D_NEG:D_NEG + 3]
         return StepReport(a_max=float(np.sqrt(sq[A2_FLUID])), v_max=float(np.sqrt(v2)),
                           bad_fluid=int(raw[BAD_FLUID]), bad_enthalpy=int(raw[BAD_ENTHALPY]),
                           bad_rigid=int(raw[BAD_RIGID]), escaped=int(raw[ESCAPED_RIGID]),
-                          moved=int(raw[MOVED]))
+                          moved_max=float(np.sqrt(sq[D2_MOVED])),
+                          moved_spread=float(np.sqrt(box @ box)))
 
     @staticmethod
     def check(r: StepReport, frame: int, step: int) -> None:

@@ -20,20 +20,28 @@ With a ``skin`` (Verlet 1967's neighbour list with a margin; Allen & Tildesley,
 "Computer Simulation of Liquids", sec. 5.3) the sort and the cell walk do not run every
 step. :meth:`NeighborGrid.collect` walks the cells for the candidates within h + skin and
 notes every particle's position; ``gather`` then only filters that candidate list
-for the pairs within h. While no particle has moved more than skin / 2 since, every
-pair now closer than h was closer than h + skin then, so the filtered list is exact:
-the caller checks the largest displacement (:meth:`moved_sq`) and refreshes when it
-passes skin / 2. Cells are (h + skin) / m wide, so :meth:`scan` stays exact over a grid
-binned up to skin / 2 ago. Walking the cells costs far more than filtering a list once
-the particles have left their starting lattice (cells then hold 0 to 3 particles and
-the row loops' trip counts stop being predictable), so the skin pays for its longer
-candidate lists.
+for the pairs within h. While no two particles' displacements since differ by more
+than the skin, every pair now closer than h was closer than h + skin then, so the
+filtered list is exact: the caller bounds the displacements (:meth:`moved`, by their
+largest length and by the box that holds them and d = 0, :func:`icemelt.candidates.lists_stale`) and
+refreshes when the bound passes the skin. No particle has then moved more than the
+skin, and cells are (h + skin) / m wide, so :meth:`scan` stays exact over the grid
+binned at the last refresh. Walking the cells costs far more than filtering a list
+once the particles have left their starting lattice (cells then hold 0 to 3 particles
+and the row loops' trip counts stop being predictable), so the skin pays for its
+longer candidate lists.
+
+The candidate lists, the lists lent to particles without one and the bound on the
+displacements since are in :mod:`icemelt.candidates`.
 """
 
 import math
 
 import numpy as np
 import taichi as ti
+
+from icemelt import runtime
+from icemelt.candidates import CandidateLists
 
 # Number of cells each thread of the blocked prefix sum scans serially.
 _SCAN_BLOCK = 1024
@@ -57,9 +65,10 @@ def neighbor_capacity(ratio: float, at_two: int = 64) -> int:
 
 
 #: Neighbour-list skin, as a fraction of h (module docstring): the cells are sorted and
-#: walked only when a particle has moved more than skin / 2 since the last walk (about
-#: every 5 steps of the developed dam break), for candidate lists (1 + skin)^3 (1.5x) as
-#: long as the neighbour lists. docs/performance.md has the measurements behind it.
+#: walked only when two particles' displacements since the last walk may differ by more
+#: than the skin (about every 7 steps of the developed dam break), for candidate lists
+#: (1 + skin)^3 (1.5x) as long as the neighbour lists. docs/performance.md has the
+#: measurements behind it.
 NEIGHBOR_SKIN = 0.15
 
 
@@ -70,7 +79,7 @@ def candidate_capacity(ratio: float, skin: float) -> int:
 
 
 @ti.data_oriented
-class NeighborGrid:
+class NeighborGrid(CandidateLists):
     """Dense cell grid over the box [lo, hi] padded by one cell on every side.
 
     Fields (allocated once):
@@ -86,7 +95,8 @@ class NeighborGrid:
     """
 
     def __init__(self, lo, hi, h: float, capacity: int, cells_per_h: int = 2,
-                 max_neighbors: int = 0, skin: float = 0.0, max_candidates: int = 0):
+                 max_neighbors: int = 0, skin: float = 0.0, max_candidates: int = 0,
+                 push_lending: bool | None = None):
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         if h <= 0:
@@ -125,6 +135,10 @@ class NeighborGrid:
             self.x_ref = ti.Vector.field(3, ti.f32, self.capacity)
         self._inv = 1.0 / self.cell_size
         self._o = tuple(float(c) for c in self.origin)
+        # how lent lists are made (collect): pushed by the lenders where the backend's
+        # atomics allow it, else pulled by walking the cells; None: by the backend
+        self.push_lending = (runtime.divergent_atomics_safe() if push_lending is None
+                             else bool(push_lending))
 
     # -- cell arithmetic -----------------------------------------------------------
     @ti.func
@@ -288,13 +302,35 @@ class NeighborGrid:
 
     @ti.func
     def _filter(self, i, x: ti.template(), h: ti.template(), task: ti.template(),
-                ret: ti.template(), masked: ti.template()):
+                ret: ti.template(), store: ti.template(), masked: ti.template()):
+        # i's candidates, 32 at a time: first a loop with no store, the task and one
+        # bit per candidate inside h, which the compiler vectorises (8 candidates per
+        # instruction), then, for store 1, the appends to the neighbour list from the
+        # bits. Appending inside the first loop keeps it scalar: the developed 100k dam
+        # break's density pass took 12.7 ms that way, 11.0 ms this way.
         xi = x[i]
         base = i * ti.static(self.max_candidates)
+        n_c = ti.min(self.cand_count[i], ti.static(self.max_candidates))
         count = 0
-        for k in range(ti.min(self.cand_count[i], ti.static(self.max_candidates))):
-            count = self._visit(i, self.cand[base + k], xi, x, h, task, ret, 1, masked, count)
-        self._finish(i, count, 1)
+        for w in range((n_c + 31) >> 5):
+            word = ti.u32(0)
+            for k in range(w * 32, ti.min(w * 32 + 32, n_c)):
+                j = self.cand[base + k]
+                r_vec = xi - x[j]
+                r2 = r_vec.dot(r_vec)
+                if ti.static(store == 1):
+                    word |= ti.cast(r2 < h * h, ti.u32) << ti.cast(k & 31, ti.u32)
+                if ti.static(masked):
+                    task(i, j, r_vec, r2, ret)
+                else:
+                    if r2 < h * h:
+                        task(i, j, r_vec, r2, ret)
+            if ti.static(store == 1):
+                for k in range(w * 32, ti.min(w * 32 + 32, n_c)):
+                    self.nbr[i * ti.static(self.max_neighbors)
+                             + ti.min(count, ti.static(self.max_neighbors - 1))] = self.cand[base + k]
+                    count += ti.cast((word >> ti.cast(k & 31, ti.u32)) & ti.u32(1), ti.i32)
+        self._finish(i, count, store)
 
     @ti.func
     def scan(self, i, x: ti.template(), h: ti.template(), task: ti.template(), ret: ti.template()):
@@ -312,12 +348,12 @@ class NeighborGrid:
         """:meth:`scan` that also stores i's neighbour list for :meth:`for_each_neighbor`.
 
         With a skin the neighbours come from i's candidate list (:meth:`collect`), which
-        must be fresh (no particle moved more than skin / 2 since; module docstring),
+        must be fresh (:func:`icemelt.candidates.lists_stale` false since; module docstring),
         else from the cells. A list holds at most ``max_neighbors``; particles with more
         are counted in ``overflow`` (the solver stops with a message).
         """
         if ti.static(self.max_candidates > 0):
-            self._filter(i, x, h, task, ret, False)
+            self._filter(i, x, h, task, ret, 1, False)
         else:
             self._walk(i, x, h, task, ret, 1, False)
 
@@ -329,46 +365,18 @@ class NeighborGrid:
         zero weight without a branch on r (e.g. :func:`icemelt.sph.kernels.cubic_masked`).
         The list stored is the same as :meth:`gather`'s."""
         if ti.static(self.max_candidates > 0):
-            self._filter(i, x, h, task, ret, True)
+            self._filter(i, x, h, task, ret, 1, True)
         else:
             self._walk(i, x, h, task, ret, 1, True)
-
-    @ti.func
-    def _no_task(self, i, j, r_vec, r2, acc: ti.template()):
-        pass
-
-    @ti.kernel
-    def _collect(self, x: ti.template(), n: ti.i32, wanted: ti.template()):
-        for i in range(n):
-            self.x_ref[i] = x[i]
-            if wanted(i):
-                unused = 0
-                self._walk(i, x, ti.static(self.h + self.skin), self._no_task, unused, 2, True)
-            else:
-                self.cand_count[i] = 0
-
-    def collect(self, x, n: int, wanted) -> None:
-        """Candidate lists (all j within h + skin) of the particles i < n for which the
-        ``ti.func`` ``wanted(i)`` is true, and the positions they were taken at; call
-        after :meth:`build` and :meth:`reorder`. Only with a skin."""
-        if self.max_candidates == 0:
-            raise RuntimeError("collect needs a grid with a skin and neighbour lists")
-        self._collect(x, n, wanted)
-
-    @ti.func
-    def moved_sq(self, i, xi):
-        """|xi - x_i at the last :meth:`collect`|^2 (m^2); 0 without a skin."""
-        d2 = 0.0
-        if ti.static(self.max_candidates > 0):
-            d = xi - self.x_ref[i]
-            d2 = d.dot(d)
-        return d2
 
     @ti.func
     def for_each_neighbor(self, i, x: ti.template(), task: ti.template(), ret: ti.template()):
         """Call ``task(i, j, r_vec, r2, ret)`` for every j in i's gathered list (this step).
 
-        The neighbour loop of every pass after the list was gathered.
+        The neighbour loop of every pass after the list was gathered. A plain loop over
+        an index list, which the compiler vectorises for tasks without stores (the force
+        pass runs 8 neighbours per instruction on the CPU); a loop over bits of the
+        candidate list instead took twice as long there.
         """
         xi = x[i]
         base = i * ti.static(self.max_neighbors)

@@ -33,6 +33,7 @@ from icemelt.builder import CELLS_PER_H, Model, ModelBuilder, build_model
 from icemelt.emitters import Emitters
 from icemelt.guard import SimulationBlowUp, StepGuard
 from icemelt.materials import MaterialFields
+from icemelt.candidates import lists_stale
 from icemelt.neighbors import NeighborGrid, candidate_capacity, neighbor_capacity
 from icemelt.rigid.bodies import RigidBodies
 from icemelt.sph.wcsph import WCSPH
@@ -157,8 +158,8 @@ class Simulation:
     def _neighbors(self):
         """Sort the particles into the grid, and with a skin collect the candidate lists;
         with a skin only when due (:attr:`refresh_due`: the first step, every frame's
-        first step, after loading a state, and when a particle has moved more than
-        skin / 2 since the last collect)."""
+        first step, after loading a state, and when two particles' displacements since
+        the last collect may differ by more than the skin, :func:`lists_stale`)."""
         if self.grid.skin > 0 and not self.refresh_due:
             return
         x = self.particles.state.x
@@ -166,7 +167,7 @@ class Simulation:
         fields, scratch = self.particles.reordered
         self.grid.reorder(fields, scratch, self.n)
         if self.grid.skin > 0:
-            self.grid.collect(x, self.n, self.sph.needs_list)
+            self.grid.collect(x, self.n, self.sph.needs_list, self.sph.lends_list)
         self.refresh_due = False
         self.refreshes += 1
 
@@ -192,7 +193,7 @@ class Simulation:
         self.time += dt
         self.steps += 1
         self.guard.check(report, self.frame, self.steps)
-        if report.moved:
+        if lists_stale(report.moved_max, report.moved_spread, self.grid.skin):
             self.refresh_due = True
         self.limits = step_limits(self.params, self.model.materials, self.scene,
                                   self.model.alpha_heat, report.a_max, report.v_max,

@@ -147,9 +147,9 @@ class BodyMotion:
     @ti.kernel
     def _begin_step(self):
         """Clear the step's sums; the world inverse inertia of every body."""
-        self.guard.stats[V2_RIGID] = 0
-        self.guard.stats[BAD_RIGID] = 0
-        self.guard.stats[ESCAPED_RIGID] = 0
+        self.guard.reset(V2_RIGID)
+        self.guard.reset(BAD_RIGID)
+        self.guard.reset(ESCAPED_RIGID)
         for t in range(self.counter[LIVE_BODIES]):
             b = self.live[t]
             self.F_ext[b] = ti.Vector([0.0, 0.0, 0.0])

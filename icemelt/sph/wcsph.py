@@ -55,7 +55,7 @@ from typing import Tuple
 
 import taichi as ti
 
-from icemelt.guard import A2_FLUID, BAD_FLUID, MOVED, V2_FLUID
+from icemelt.guard import A2_FLUID, BAD_FLUID, D2_MOVED, D_NEG, D_POS, V2_FLUID
 from icemelt.sph.kernels import cubic, cubic_grad, cubic_masked
 from icemelt.sph.pressure import linear_eos
 from icemelt.sph.viscosity import pair_mean_viscous_force
@@ -88,6 +88,8 @@ class SPHParams:
     air_reference_density: float = 0.0   # rho_ref of air's pressure split (kg/m^3, mass_scale
                                          # included; 0: air's pressure is absolute)
     air_reference_temperature: float = 0.0   # T_ref of the split, the fill temperature (degC)
+    listless_objects: bool = True        # solid objects without neighbour lists (the
+                                         # fluid anywhere may lend its lists to them)
 
     @property
     def stiffness(self) -> float:
@@ -140,6 +142,11 @@ class WCSPH:
             self._b_ref = params.buoyancy_sigma / (params.buoyancy_t_max - params.air_reference_temperature)
         # d p_h / d depth = rho_ref |g + b_ref up| (Pa/m); 0 where the lift outweighs g
         self._p_ref_gradient = float(params.air_reference_density) * max(gnorm - self._b_ref, 0.0)
+        # with candidate lists (a neighbour skin) the fluid lends its lists to the
+        # particles without one, the domain walls, whose pressure pass then filters them
+        # (:meth:`lends_list`); without, the density pass marks the walls it meets and
+        # the pressure pass walks the cells around them
+        self._lent_lists = grid.max_candidates > 0
         self._make_tasks()
 
     def _make_tasks(self):
@@ -151,9 +158,10 @@ class WCSPH:
         def density_task(i, j, r_vec, r2, acc: ti.template()):
             # called for candidates beyond h too (grid.gather_masked): no branch on r
             acc += cubic_masked(r2, h)
-            if not self._moves(P.model.kind[j]):   # rare in the bulk: well predicted
-                if r2 < h * h:
-                    self.active[j] = 1  # this boundary particle needs a pressure this step
+            if ti.static(not self._lent_lists):   # else boundary_pressure reads lent lists
+                if not self._moves(P.model.kind[j]):   # rare in the bulk: well predicted
+                    if r2 < h * h:
+                        self.active[j] = 1  # this boundary particle needs a pressure this step
 
         @ti.func
         def force_task(i, j, r_vec, r2, acc: ti.template()):
@@ -197,7 +205,11 @@ class WCSPH:
         @ti.func
         def wall_pressure_task(i, j, r_vec, r2, acc: ti.template()):
             if self._moves(P.model.kind[j]):
-                w = cubic(r2, h)
+                w = 0.0
+                if ti.static(self._lent_lists):
+                    w = cubic_masked(r2, h)   # called for candidates beyond h too
+                else:
+                    w = cubic(r2, h)
                 acc.w += w
                 acc.pw += P.p[j] * w
                 rho_j = P.rho[j]
@@ -228,6 +240,25 @@ class WCSPH:
         if ti.static(self.prm.gather_static):
             keep = keep or self.P.model.obj[i] >= 0
         return keep
+
+    @ti.func
+    def lends_list(self, i):
+        """Whether particle i's candidates are lent to the list-less particles among them
+        (:meth:`icemelt.neighbors.NeighborGrid.collect`), so that each boundary particle
+        without a list finds the fluid within h + skin for its pressure: the fluid's
+        are, where such particles can be among its candidates. The domain walls lie
+        beyond the box's inner faces, so without list-less objects only the fluid within
+        h + skin of a face lends (a fifth of the developed dam break's; every particle's
+        candidates would cost 7 ms more per collect)."""
+        lends = self._moves(self.P.model.kind[i])
+        if ti.static(not self.prm.listless_objects):
+            x = self.P.state.x[i]
+            reach = ti.static((self.grid.h + self.grid.skin) * (1.0 + 1e-5))
+            lo = ti.Vector(ti.static(self.prm.box_lo))
+            hi = ti.Vector(ti.static(self.prm.box_hi))
+            gap = ti.min((x - lo).min(), (hi - x).min())
+            lends = lends and gap < reach
+        return lends
 
     @ti.kernel
     def density_pressure(self, n: ti.i32):
@@ -278,11 +309,19 @@ class WCSPH:
         """
         g = ti.Vector(ti.static(self.prm.gravity))
         for i in range(n):
-            if self.active[i]:
-                self.active[i] = 0
+            todo = False
+            if ti.static(self._lent_lists):   # a boundary particle with fluid candidates
+                todo = not self._moves(self.P.model.kind[i]) and self.grid.candidate_count(i) > 0
+            else:
+                todo = self.active[i] != 0
+            if todo:
                 acc = WallAcc(w=0.0, pw=0.0, rw=ti.Vector([0.0, 0.0, 0.0]), bw=0.0)
-                self.grid.scan(i, self.P.state.x, ti.static(self.prm.h),
-                               self._wall_pressure_task, acc)
+                if ti.static(self._lent_lists):
+                    self.grid.for_each_candidate(i, self.P.state.x, self._wall_pressure_task, acc)
+                else:
+                    self.active[i] = 0
+                    self.grid.scan(i, self.P.state.x, ti.static(self.prm.h),
+                                   self._wall_pressure_task, acc)
                 p = 0.0
                 if acc.w > 0.0:
                     p = (acc.pw + g.dot(acc.rw) + acc.bw) / acc.w
@@ -295,7 +334,7 @@ class WCSPH:
         """Acceleration of every fluid particle: pressure, viscosity, gravity. With rigid
         ice, also of every ice particle in a body: the force of the fluid on it over
         its mass, plus gravity (the rigid stage sums m a per body)."""
-        self.guard.stats[A2_FLUID] = 0
+        self.guard.reset(A2_FLUID)
         g = ti.Vector(ti.static(self.prm.gravity))
         up = ti.Vector(ti.static(self.prm.up))
         for i in range(n):
@@ -330,12 +369,17 @@ class WCSPH:
     @ti.kernel
     def integrate(self, n: ti.i32, dt: ti.f32):
         """Symplectic Euler for fluid particles; walls are a backstop, not the boundary.
-        With a neighbour skin, also counts the particles (rigid ice included, placed
-        by the rigid stage before this) that have moved more than skin / 2 since the
-        neighbour candidates were collected (guard slot MOVED)."""
-        self.guard.stats[V2_FLUID] = 0
-        self.guard.stats[BAD_FLUID] = 0
-        self.guard.stats[MOVED] = 0
+        With a neighbour skin, also bounds the displacements of all particles (rigid ice
+        included, placed by the rigid stage before this) since the neighbour candidates
+        were collected: their largest length and the box they lie in (guard slots
+        D2_MOVED, D_POS, D_NEG; :func:`icemelt.candidates.lists_stale`)."""
+        self.guard.reset(V2_FLUID)
+        self.guard.reset(BAD_FLUID)
+        if ti.static(self.grid.max_candidates > 0):
+            self.guard.reset(D2_MOVED)
+            for c in ti.static(range(3)):
+                self.guard.reset(D_POS + c)
+                self.guard.reset(D_NEG + c)
         lo = ti.Vector(ti.static(self.prm.box_lo))
         hi = ti.Vector(ti.static(self.prm.box_hi))
         for i in range(n):
@@ -360,6 +404,11 @@ class WCSPH:
                 self.P.state.v[i] = v
                 self.P.state.x[i] = x
                 self.guard.max_bits(V2_FLUID, v.dot(v))
-            if ti.static(self.grid.max_candidates > 0):  # every particle: rigid ice moves too
-                if self.grid.moved_sq(i, self.P.state.x[i]) > ti.static((0.5 * self.grid.skin) ** 2):
-                    self.guard.count(MOVED)
+            # every particle but solids (which never move; rigid ice moves, and water
+            # that froze keeps the displacement it had)
+            if ti.static(self.grid.max_candidates > 0) and self.P.model.kind[i] != KIND_SOLID:
+                d = self.grid.moved(i, self.P.state.x[i])
+                self.guard.max_bits(D2_MOVED, d.dot(d))
+                for c in ti.static(range(3)):
+                    self.guard.max_bits(D_POS + c, ti.max(d[c], 0.0))
+                    self.guard.max_bits(D_NEG + c, ti.max(-d[c], 0.0))

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
+from icemelt.candidates import lists_stale
 from icemelt.neighbors import NeighborGrid
 from icemelt.state import ParticleArrays, Particles
 
@@ -205,6 +206,70 @@ def test_skin_lists_stay_exact_while_particles_move_less_than_half_the_skin(mask
     assert np.allclose(np.sqrt(d2), np.linalg.norm(step[order], axis=1), rtol=1e-4, atol=1e-7)
 
 
+@pytest.mark.parametrize("push", [True, False])
+def test_lent_lists_are_the_lenders_within_reach_sorted(push):
+    """Particles without a list of their own get, as candidates, every lender within
+    h + skin of them, in index order, and nothing else: missing lenders, non-lenders or
+    an unsorted list (appends in thread order) fail here. Both ways of making them:
+    pushed by the lenders (the CPU's and CUDA's) and pulled from the cells (where
+    atomics in loops are not exact, e.g. Vulkan)."""
+    rng = np.random.default_rng(8)
+    # dense enough that lenders on both CPU threads append to the same lists
+    x = rng.uniform(0.0, 0.4, size=(20000, 3))
+    P = _particles(x)
+    n = P.n
+    G = NeighborGrid([0, 0, 0], [0.4, 0.4, 0.4], H, n, cells_per_h=2, max_neighbors=256,
+                     skin=SKIN, max_candidates=768, push_lending=push)
+    G.build(P.state.x, n)
+    fields, scratch = P.reordered
+    G.reorder(fields, scratch, n)
+
+    @ti.func
+    def wanted(i):   # by the particle's identity (obj), not its sorted place
+        return P.model.obj[i] % 3 != 0
+
+    @ti.func
+    def lends(i):
+        return P.model.obj[i] % 3 == 1
+
+    G.collect(P.state.x, n, wanted, lends)
+    assert G.overflow[None] == 0
+    ident = P.model.obj.to_numpy()
+    xs = P.state.x.to_numpy().astype(np.float64)
+    cand = G.cand.to_numpy().reshape(n, -1)
+    count = G.cand_count.to_numpy()
+    reach = H + SKIN
+    lenders = np.nonzero(ident % 3 == 1)[0]
+    checked = 0
+    for i in np.nonzero(ident % 3 == 0)[0][::11]:
+        r2 = ((xs[lenders] - xs[i]) ** 2).sum(axis=1)
+        want = lenders[r2 < reach * reach]
+        rim = set(lenders[np.abs(r2 - reach * reach) < 1e-5 * reach * reach].tolist())
+        got = cand[i, :count[i]]
+        assert np.all(np.diff(got) > 0), f"lent list of {i} is not sorted"
+        assert not set(want.tolist()) ^ set(got.tolist()) - rim, f"particle {i}"
+        checked += len(want)
+    assert checked > 10000
+    # a particle with a list keeps its own candidates (every kind within reach)
+    i = np.nonzero(ident % 3 == 2)[0][0]
+    r2 = ((xs - xs[i]) ** 2).sum(axis=1)
+    assert count[i] == int((r2 < reach * reach).sum())
+
+
+def test_lists_stale_bounds_the_change_of_every_distance():
+    """Lists collected with skin s stay exact while |d_i - d_j| <= s for every pair: the
+    bound is the smaller of 2 max |d| and the diagonal of the box of all d (and 0)."""
+    s = 1.0
+    # everything moving together by 0.6 s (walls at d = 0: box diagonal 0.6 s)
+    assert not lists_stale(0.6, 0.6, s)
+    # two particles moving apart by 0.6 s each: they separated by 1.2 s
+    assert lists_stale(0.6, 1.2, s)
+    # displacements in all directions, none over s / 2: 2 max |d| bounds them
+    assert not lists_stale(0.49, 0.49 * 2 * 3 ** 0.5, s)
+    assert lists_stale(0.51, 0.51 * 2 * 3 ** 0.5, s)
+    assert not lists_stale(5.0, 5.0, 0.0)   # no skin: nothing to refresh
+
+
 def test_masked_gather_matches_the_branching_one():
     """The branch-free list append and kernel give the lists and sums of the plain ones."""
     from icemelt.sph.kernels import cubic, cubic_masked
@@ -246,7 +311,7 @@ def test_no_out_of_range_access_in_debug_mode(tmp_path):
         import numpy as np, taichi as ti
         from icemelt import runtime
         runtime.init("cpu", debug=True)
-        from icemelt.neighbors import NeighborGrid
+        from icemelt.neighbors import NeighborGrid, lists_stale
         from icemelt.state import ParticleArrays, Particles
         x = np.array([[0, 0, 0], [0.4, 0.4, 0.4], [-0.05, 0.2, 0.2], [0.45, 0.41, -0.3],
                       [1e6, -1e6, 0], [np.inf, 0, 0], [np.nan, 0.1, 0.1], [0.2, 0.2, 0.2]],
