@@ -311,7 +311,7 @@ def test_no_out_of_range_access_in_debug_mode(tmp_path):
         import numpy as np, taichi as ti
         from icemelt import runtime
         runtime.init("cpu", debug=True)
-        from icemelt.neighbors import NeighborGrid, lists_stale
+        from icemelt.neighbors import NeighborGrid
         from icemelt.state import ParticleArrays, Particles
         x = np.array([[0, 0, 0], [0.4, 0.4, 0.4], [-0.05, 0.2, 0.2], [0.45, 0.41, -0.3],
                       [1e6, -1e6, 0], [np.inf, 0, 0], [np.nan, 0.1, 0.1], [0.2, 0.2, 0.2]],
@@ -335,6 +335,18 @@ def test_no_out_of_range_access_in_debug_mode(tmp_path):
         ti.sync()
         keys = G.key.to_numpy()
         assert keys.min() >= 0 and keys.max() < G.n_cells
+        # candidate lists with a skin, lent to the odd particles both ways (the lists of
+        # particle 0 and of the last one sit at the ends of the candidate array)
+        @ti.func
+        def even(i):
+            return i % 2 == 0
+        for push in (True, False):
+            S = NeighborGrid([0, 0, 0], [0.4, 0.4, 0.4], 0.05, n, cells_per_h=2,
+                             max_neighbors=16, skin=0.01, max_candidates=16, push_lending=push)
+            S.build(P.state.x, n)
+            S.reorder(f, s, n)
+            S.collect(P.state.x, n, even, even)
+            ti.sync()
         print("OK")
     """)
     script = tmp_path / "debug_grid.py"  # Taichi reads kernel source from a file
