@@ -66,10 +66,10 @@ def neighbor_capacity(ratio: float, at_two: int = 64) -> int:
 
 #: Neighbour-list skin, as a fraction of h (module docstring): the cells are sorted and
 #: walked only when two particles' displacements since the last walk may differ by more
-#: than the skin (about every 7 steps of the developed dam break), for candidate lists
-#: (1 + skin)^3 (1.5x) as long as the neighbour lists. docs/performance.md has the
+#: than the skin (about every 5 steps of the developed dam break), for candidate lists
+#: (1 + skin)^3 (1.33x) as long as the neighbour lists. docs/performance.md has the
 #: measurements behind it.
-NEIGHBOR_SKIN = 0.15
+NEIGHBOR_SKIN = 0.1
 
 
 def candidate_capacity(ratio: float, skin: float) -> int:
