@@ -223,14 +223,16 @@ def has_f64_atomics() -> bool:
 
 def divergent_atomics_safe() -> bool:
     """Whether atomics inside a loop whose trip count differs between neighbouring
-    threads are applied exactly on the running backend (kernels use a loop of fixed
-    length with a test inside where not).
+    threads are applied exactly on the running backend (where not, kernels that append
+    to other particles' lists pull instead of push: no atomics in such loops).
 
     On Vulkan (Mesa lavapipe, Taichi 1.7.4) they are not: ``for k in range(m_i):
     c[i] += 1`` with m_i varying from thread to thread loses about 1 % of the adds, and
-    more with adds to other threads' elements, while the same loop with a plain local
-    sum, or with a trip count equal for all threads, is exact. The LLVM backends (CPU,
-    CUDA) are exact. Before :func:`init` this answers for the CPU.
+    appends to other threads' lists lost half, while the same loop with a plain local
+    sum is exact. A loop of one length for all threads with the test inside was exact
+    in one case and lost adds in another (with a field read in the loop), so it is no
+    fix. The LLVM backends (CPU, CUDA) are exact. Before :func:`init` this answers for
+    the CPU.
     """
     info = current()
     return info is None or info.arch in ("x64", "arm64", "cuda", "amdgpu")
