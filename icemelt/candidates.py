@@ -92,9 +92,9 @@ class CandidateLists:
         # it among its candidates (the radius is the same from both ends). Where atomics
         # inside loops are exact (runtime.divergent_atomics_safe) each lender pushes
         # itself onto its list-less candidates' lists, right after its own walk while
-        # its list is in cache (a pass of its own read it back from memory: 5 ms for the
-        # developed dam break's 20k lenders); elsewhere each list-less particle walks
-        # the cells for its lenders.
+        # its list is in cache (a pass of its own reads the lists back from memory: 7 ms
+        # per collect against 3.4 ms, the developed dam break with all its fluid
+        # lending); elsewhere each list-less particle walks the cells for its lenders.
         C = ti.static(self.max_candidates)
         push = ti.static(self.push_lending)
         for i in range(n):

@@ -248,8 +248,8 @@ class WCSPH:
         without a list finds the fluid within h + skin for its pressure: the fluid's
         are, where such particles can be among its candidates. The domain walls lie
         beyond the box's inner faces, so without list-less objects only the fluid within
-        h + skin of a face lends (a fifth of the developed dam break's; every particle's
-        candidates would cost 7 ms more per collect)."""
+        h + skin of a face lends (a fifth of the developed dam break's; lending from all
+        of it took 3.4 ms per collect there)."""
         lends = self._moves(self.P.model.kind[i])
         if ti.static(not self.prm.listless_objects):
             x = self.P.state.x[i]
