@@ -23,9 +23,9 @@ notes every particle's position; ``gather`` then only filters that candidate lis
 for the pairs within h. While no two particles' displacements since differ by more
 than the skin, every pair now closer than h was closer than h + skin then, so the
 filtered list is exact: the caller bounds the displacements (:meth:`moved`, by their
-largest length and by the box that holds them and d = 0, :func:`icemelt.candidates.lists_stale`) and
-refreshes when the bound passes the skin. No particle has then moved more than the
-skin, and cells are (h + skin) / m wide, so :meth:`scan` stays exact over the grid
+largest length and by the box that holds them and d = 0,
+:func:`icemelt.candidates.lists_stale`) and refreshes when the bound passes the skin.
+No particle has then moved more than the skin, and cells are (h + skin) / m wide, so :meth:`scan` stays exact over the grid
 binned at the last refresh. Walking the cells costs far more than filtering a list
 once the particles have left their starting lattice (cells then hold 0 to 3 particles
 and the row loops' trip counts stop being predictable), so the skin pays for its
@@ -36,6 +36,7 @@ displacements since are in :mod:`icemelt.candidates`.
 """
 
 import math
+from typing import Optional
 
 import numpy as np
 import taichi as ti
@@ -96,7 +97,7 @@ class NeighborGrid(CandidateLists):
 
     def __init__(self, lo, hi, h: float, capacity: int, cells_per_h: int = 2,
                  max_neighbors: int = 0, skin: float = 0.0, max_candidates: int = 0,
-                 push_lending: bool | None = None):
+                 push_lending: Optional[bool] = None):
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         if h <= 0:
