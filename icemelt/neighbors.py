@@ -25,8 +25,8 @@ than the skin, every pair now closer than h was closer than h + skin then, so th
 filtered list is exact: the caller bounds the displacements (:meth:`moved`, by their
 largest length and by the box that holds them and d = 0,
 :func:`icemelt.candidates.lists_stale`) and refreshes when the bound passes the skin.
-No particle has then moved more than the skin, and cells are (h + skin) / m wide, so :meth:`scan` stays exact over the grid
-binned at the last refresh. Walking the cells costs far more than filtering a list
+No particle has then moved more than the skin, and cells are (h + skin) / m wide, so
+:meth:`scan` stays exact over the grid binned at the last refresh. Walking the cells costs far more than filtering a list
 once the particles have left their starting lattice (cells then hold 0 to 3 particles
 and the row loops' trip counts stop being predictable), so the skin pays for its
 longer candidate lists.
