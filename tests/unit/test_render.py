@@ -181,6 +181,43 @@ def test_bvh_tree_is_consistent():
     assert 7 <= bvh.depth < 64  # log2(500 / 4) <= levels < traversal stack size
 
 
+@pytest.mark.parametrize("which", ["soup", "sphere"])
+def test_bvh_wide_tree_is_a_collapse_of_the_binary_one(which):
+    rng = np.random.default_rng(13)
+    if which == "soup":
+        corners = rng.random((700, 3, 3))
+    else:
+        corners = _sphere(0.5, 4).triangles
+    bvh = LBVH()
+    bvh.build(corners)
+    b, w = bvh.tree(), bvh.wide_tree()
+    ref, used = w["ref"], w["used"]
+    # Every wide node but the root is the child of exactly one lane, numbered after it.
+    inner = used & (ref >= 0)
+    counts = np.bincount(ref[inner], minlength=bvh.n_wide)
+    assert counts[0] == 0 and np.all(counts[1:] == 1)
+    assert np.all(ref[inner] > np.nonzero(inner)[0])
+    # The leaves are exactly the binary tree's, each once: every triangle is reachable.
+    np.testing.assert_array_equal(np.sort(ref[used & (ref < 0)]), np.sort(b["ref"][b["ref"] < 0]))
+    # A lane's box holds every used box of the node it points at.
+    for k, j in zip(*np.nonzero(inner)):
+        r = ref[k, j]
+        assert np.all(w["lo"][r][used[r]] >= w["lo"][k, j]) and np.all(w["hi"][r][used[r]] <= w["hi"][k, j])
+    # Wide: a third of the binary nodes or fewer, most lanes filled (measured: soup
+    # 84 of 288 nodes, 4.4 lanes; sphere 635 of 2927, 5.6 lanes), the root full.
+    assert bvh.n_wide <= bvh.n_nodes / 3
+    assert used.sum(axis=1).mean() >= 4.0 and used[0].all()
+    # The root's lanes together, and its own box (tested first by every walk), bound
+    # every corner; each node's own box is the union of its lanes.
+    for lo, hi in ((w["lo"][0][used[0]].min(axis=0), w["hi"][0][used[0]].max(axis=0)),
+                   (w["own_lo"][0], w["own_hi"][0])):
+        np.testing.assert_allclose(lo, corners.reshape(-1, 3).min(axis=0), atol=1e-6)
+        np.testing.assert_allclose(hi, corners.reshape(-1, 3).max(axis=0), atol=1e-6)
+    for k in range(bvh.n_wide):
+        np.testing.assert_array_equal(w["own_lo"][k], w["lo"][k][used[k]].min(axis=0))
+        np.testing.assert_array_equal(w["own_hi"][k], w["hi"][k][used[k]].max(axis=0))
+
+
 def test_bvh_any_hit_matches_brute_force():
     rng = np.random.default_rng(5)
     corners = rng.random((800, 1, 3)) + 0.05 * rng.standard_normal((800, 3, 3))

@@ -12,9 +12,11 @@ Build, every frame (:meth:`BVH.build`):
 3. the host renumbers the nodes depth first (``numpy``, a few vector operations per
    level: subtree sizes bottom up, then offsets top down), so child a follows its
    parent in memory and the tree does not depend on thread timing;
-4. ``_gather`` (kernel) stores the triangles in leaf order.
+4. ``_gather`` (kernel) stores the triangles in leaf order;
+5. the host collapses the binary tree into the 8-wide one the walks use
+   (:mod:`.bvh_wide`, numpy, 3-23 ms for 11 500-82 000 triangles).
 
-About 25 ms for 11 500 triangles and 35 ms for 20 000 on 2 CPU cores. Node records
+About 22 ms for 11 500 triangles and 37 ms for 20 000 on 2 CPU cores. Node records
 (both children's boxes in the parent) and triangle storage are described in
 :mod:`icemelt.render.pathtracer.traversal`. Arrays are Taichi ndarrays that grow by
 half when a frame has more triangles than any before, so the kernels compile once
@@ -35,6 +37,7 @@ import numpy as np
 import taichi as ti
 
 from icemelt.render.pathtracer.bvh_build import _gather, _prepare, _split_level
+from icemelt.render.pathtracer.bvh_wide import NODE_ROWS, WIDTH, collapse
 from icemelt.render.pathtracer.traversal import (  # noqa: F401  (re-exported)
     DEPTH_CAP, INF, LEAF_BITS, STACK_SIZE, _query_brute, _query_bvh, any_hit, closest_hit,
     intersect_triangle)
@@ -88,8 +91,9 @@ class BVH:
     """Device triangle store and its BVH, rebuilt per frame with :meth:`build`.
 
     Attributes after a build: ``n`` (triangles), ``n_nodes`` (internal nodes),
-    ``depth`` (levels of internal nodes), ``nodes``, ``tri``, ``tri_nrm``,
-    ``tri_mat``, ``tri_id``; ndarrays may be longer than needed (capacity).
+    ``depth`` (levels of internal nodes), ``nodes`` (binary records), ``wide`` and
+    ``n_wide`` (the 8-wide nodes the walks take), ``tri``, ``tri_nrm``, ``tri_mat``,
+    ``tri_id``; ndarrays may be longer than needed (capacity).
     ``leaf_max`` (1 to 8): most triangles in a leaf.
     """
 
@@ -99,6 +103,7 @@ class BVH:
         self.leaf_max = int(leaf_max)
         self.n = 0
         self.n_nodes = 0
+        self.n_wide = 0
         self.capacity = 0
         self.bounds = (np.zeros(3, np.float32), np.zeros(3, np.float32))
         self.depth = 0
@@ -121,6 +126,8 @@ class BVH:
         self.tri_nrm = ti.ndarray(vec3, (cap, 3))
         self.tri_mat = ti.ndarray(ti.i32, cap)
         self.tri_id = ti.ndarray(ti.i32, cap)
+        # The wide tree the walks use: at most one wide node per binary node.
+        self.wide = ti.ndarray(ti.types.vector(WIDTH, ti.f32), (cap, NODE_ROWS))
 
     def build(self, corners: np.ndarray, normals: Optional[np.ndarray] = None,
               materials: Optional[np.ndarray] = None) -> BuildStats:
@@ -166,6 +173,7 @@ class BVH:
         self._order(n)
         _gather(n, self._idx, self._tri_in, self._mat_in, self.tri, self.tri_nrm,
                 self.tri_mat, self.tri_id)
+        self._widen()
         ti.sync()
         t3 = time.perf_counter()
         ms = lambda a, b: 1e3 * (b - a)  # noqa: E731
@@ -237,6 +245,26 @@ class BVH:
             out[:m, side, 3] = np.where(r >= 0, dfs[np.maximum(r, 0)], r)
         self.nodes.from_numpy(out)
 
+    def _widen(self) -> None:
+        """The 8-wide tree the walks use (:mod:`.bvh_wide`), from the binary one."""
+        t = self.tree()
+        nodes = collapse(t["lo"], t["hi"], t["ref"])
+        w = np.zeros((self.capacity, NODE_ROWS, WIDTH), np.float32)
+        w[:len(nodes)] = nodes
+        self.wide.from_numpy(w)
+        self.n_wide = len(nodes)
+
+    def wide_tree(self) -> Dict[str, np.ndarray]:
+        """The wide nodes as numpy arrays (for checks): ``lo``, ``hi`` (w, 8, 3) float32
+        child boxes (inverted, lo > hi, in empty lanes), ``ref`` (w, 8) int32 child refs
+        (wide node >= 0, leaf < 0 coded as in :meth:`tree`), ``used`` (w, 8) bool,
+        ``own_lo``, ``own_hi`` (w, 3) each node's own box."""
+        raw = self.wide.to_numpy()[:self.n_wide]
+        lo = np.ascontiguousarray(raw[:, 0:6:2].transpose(0, 2, 1))
+        hi = np.ascontiguousarray(raw[:, 1:6:2].transpose(0, 2, 1))
+        return {"lo": lo, "hi": hi, "ref": np.ascontiguousarray(raw[:, 6]).view(np.int32),
+                "used": np.all(lo <= hi, axis=2), "own_lo": raw[:, 7, :3], "own_hi": raw[:, 7, 3:6]}
+
     def tree(self) -> Dict[str, np.ndarray]:
         """The node records as numpy arrays (for checks): ``lo``, ``hi`` (m, 2, 3)
         float32 boxes of children a and b, ``ref`` (m, 2) int32 their refs; leaves
@@ -264,7 +292,7 @@ class BVH:
         if brute:
             _query_brute(self.tri, self.tri_id, self.n, o, d, t_max, hid, ht, hany)
         else:
-            _query_bvh(self.nodes, self.tri, self.tri_id, self.n, o, d, t_max, hid, ht, hany)
+            _query_bvh(self.wide, self.tri, self.tri_id, self.n, o, d, t_max, hid, ht, hany)
         t = ht.to_numpy().astype(np.float64)
         t[t >= INF] = np.inf
         return hid.to_numpy(), t, hany.to_numpy().astype(bool)

@@ -14,11 +14,12 @@ MAX_SHADOW_CROSSINGS = 8
 
 
 @ti.func
-def hit_scene(nodes: ti.template(), tri: ti.template(), tri_nrm: ti.template(),
-              tri_mat: ti.template(), n_tri: ti.i32, ground_on: ti.i32, ground_z: ti.f32,
-              o, d, t_max: ti.f32):
-    """Closest surface: (material, t, geometric normal, shading normal); material -1 on a miss."""
-    i, t, u, v = closest_hit(nodes, tri, n_tri, o, d, t_max)
+def hit_scene(nodes: ti.template(), tri: ti.template(),
+              tri_nrm: ti.template(), tri_mat: ti.template(), n_tri: ti.i32, ground_on: ti.i32,
+              ground_z: ti.f32, o, d, t_max: ti.f32, skey: ti.template(), snode: ti.template()):
+    """Closest surface: (material, t, geometric normal, shading normal); material -1 on a
+    miss. skey, snode: the walk stack (``traversal.walk_stack``)."""
+    i, t, u, v = closest_hit(nodes, tri, n_tri, o, d, t_max, skey, snode)
     mat = -1
     ng = ti.Vector([0.0, 0.0, 1.0])
     ns = ng
@@ -42,9 +43,10 @@ def exp_vec(v):
 
 
 @ti.func
-def shadow(nodes: ti.template(), tri: ti.template(), tri_nrm: ti.template(),
-           tri_mat: ti.template(), n_tri: ti.i32, ground_on: ti.i32, ground_z: ti.f32,
-           mats: ti.template(), o, d, medium: ti.i32, eps: ti.f32, transparent: ti.i32):
+def shadow(nodes: ti.template(), tri: ti.template(),
+           tri_nrm: ti.template(), tri_mat: ti.template(), n_tri: ti.i32, ground_on: ti.i32,
+           ground_z: ti.f32, mats: ti.template(), o, d, medium: ti.i32, eps: ti.f32,
+           transparent: ti.i32, skey: ti.template(), snode: ti.template()):
     """Transmittance towards the sun along o + t d: (vec3, 1 if it crossed a dielectric)."""
     tr = ti.Vector([1.0, 1.0, 1.0])
     through = 0
@@ -54,11 +56,11 @@ def shadow(nodes: ti.template(), tri: ti.template(), tri_nrm: ti.template(),
         k = MAX_SHADOW_CROSSINGS + 1
         if ground_on != 0 and d.z != 0.0 and (ground_z - o.z) / d.z > 0.0:
             tr = ti.Vector([0.0, 0.0, 0.0])
-        elif any_hit(nodes, tri, n_tri, o, d, INF) != 0:
+        elif any_hit(nodes, tri, n_tri, o, d, INF, skey, snode) != 0:
             tr = ti.Vector([0.0, 0.0, 0.0])
     while k <= MAX_SHADOW_CROSSINGS:
-        mat, t, ng, _ns = hit_scene(nodes, tri, tri_nrm, tri_mat, n_tri, ground_on, ground_z,
-                                    o, d, INF)
+        mat, t, ng, _ns = hit_scene(nodes, tri, tri_nrm, tri_mat, n_tri, ground_on,
+                                    ground_z, o, d, INF, skey, snode)
         if mat < 0:
             break
         props = mats[mat, 3]

@@ -39,6 +39,7 @@ from icemelt.render.pathtracer.bvh import BVH, INF, BuildStats, smooth_corner_no
 from icemelt.render.pathtracer.hits import exp_vec as _exp_vec
 from icemelt.render.pathtracer.hits import hit_scene as _hit_scene
 from icemelt.render.pathtracer.hits import shadow as _shadow
+from icemelt.render.pathtracer.traversal import walk_stack
 from icemelt.render.pathtracer.camera import camera_frame, primary_ray
 from icemelt.render.pathtracer.materials import (
     MAT_AIR, MATERIAL_OF_KIND, TYPE_DIELECTRIC, fresnel_dielectric, material_table,
@@ -67,7 +68,7 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
            albedo_acc: ti.types.ndarray(dtype=vec3, ndim=2),
            normal_acc: ti.types.ndarray(dtype=vec3, ndim=2),
            clamped: ti.types.ndarray(dtype=ti.f32, ndim=1),
-           nodes: ti.types.ndarray(dtype=ivec4, ndim=2),
+           nodes: ti.types.ndarray(dtype=ti.types.vector(8, ti.f32), ndim=2),
            tri: ti.types.ndarray(dtype=vec3, ndim=2),
            tri_nrm: ti.types.ndarray(dtype=vec3, ndim=2),
            tri_mat: ti.types.ndarray(dtype=ti.i32, ndim=1), n_tri: ti.i32,
@@ -87,6 +88,7 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
     ground_on = 1 if ground.x > 0.0 else 0
     ground_z = ground.y
     for y, x in ti.ndrange(height, width):
+        skey, snode = walk_stack()
         total = ti.Vector([0.0, 0.0, 0.0])
         total_albedo = ti.Vector([0.0, 0.0, 0.0])
         total_normal = ti.Vector([0.0, 0.0, 0.0])
@@ -107,8 +109,8 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
             aov_open = 1  # first-hit albedo and normal not written yet
             depth = 0
             while depth < max_depth:
-                mat, t, ng, ns = _hit_scene(nodes, tri, tri_nrm, tri_mat, n_tri, ground_on,
-                                            ground_z, o, d, INF)
+                mat, t, ng, ns = _hit_scene(nodes, tri, tri_nrm, tri_mat, n_tri,
+                                            ground_on, ground_z, o, d, INF, skey, snode)
                 if mat < 0:
                     sky_l = sky_radiance(sky, d, sky_rot)
                     radiance += beta * sky_l
@@ -182,7 +184,7 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
                             if f_cos.max() > 0.0:
                                 tr, through = _shadow(nodes, tri, tri_nrm, tri_mat, n_tri,
                                                       ground_on, ground_z, mats, o, wl, m_top,
-                                                      eps, transparent_shadows)
+                                                      eps, transparent_shadows, skey, snode)
                                 w = 1.0 if through != 0 else power_heuristic(sun_pdf, pdf_b)
                                 radiance += beta * f_cos * tr * sun_radiance * (w / sun_pdf)
                     state, u0 = rand(state)
@@ -307,7 +309,7 @@ class PathTracer:
         left = int(spp)
         while left > 0:
             n = min(per_launch, left)
-            _trace(self._accum, self._albedo, self._normal, self._clamped, b.nodes, b.tri,
+            _trace(self._accum, self._albedo, self._normal, self._clamped, b.wide, b.tri,
                    b.tri_nrm, b.tri_mat, b.n,
                    self._mats, self._sky, math.radians(s.sky.rotation), eye, basis, film,
                    self._sun, self._sun_radiance, self._ground, int(s.max_depth),

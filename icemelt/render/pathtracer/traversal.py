@@ -1,17 +1,19 @@
 """Ray traversal of the :class:`~icemelt.render.pathtracer.bvh.BVH`: ray-triangle and
-ray-box tests, the closest hit by a stack walk of the tree (nearer child first) and an
-any-hit walk for shadow rays.
+ray-box tests, the closest hit by a stack walk of the 8-wide tree (nearest child
+first) and an any-hit walk for shadow rays.
 
-Node layout: ``nodes`` (m, 4) ivec4, one 64-byte record per internal node holding
-both children, so one visit reads one record and tests two boxes::
+The walks use the wide nodes of :mod:`.bvh_wide` (``nodes`` (w, 7) rows of 8 f32
+lanes: lo x, hi x, lo y, hi y, lo z, hi z, ref bits), 8 boxes per visit. The binary
+records the build makes (kept for checks and the collapse) are ``(m, 4)`` ivec4,
+one 64-byte record per internal node holding both children::
 
     nodes[k, 0] = (lo of child a, ref a)     nodes[k, 2] = (lo of child b, ref b)
     nodes[k, 1] = (hi of child a, 0)         nodes[k, 3] = (hi of child b, 0)
 
-Box corners are f32 stored as their bits (``ti.bit_cast``). A ref >= 0 is the index
-of an internal node; a ref < 0 is a leaf, ``~ref = 8 * first + (count - 1)``:
-sorted triangles ``first .. first + count - 1`` (at most 8). Node 0 is the root;
-nodes are in depth-first order, child a right after its parent.
+Box corners are f32 stored as their bits (``ti.bit_cast``). In both trees a ref >= 0
+is the index of an internal node; a ref < 0 is a leaf, ``~ref = 8 * first +
+(count - 1)``: sorted triangles ``first .. first + count - 1`` (at most 8). Node 0
+is the root; binary nodes are in depth-first order, child a right after its parent.
 
 Triangle storage (sorted by leaf): ``tri`` (n, 3) vec3 -- corner 0 and the edges
 corner 1 - corner 0, corner 2 - corner 0 (m), what the Moeller-Trumbore test needs.
@@ -20,13 +22,16 @@ The brute-force query is the reference the tests compare the tree against.
 import taichi as ti
 
 vec3 = ti.math.vec3
-ivec4 = ti.math.ivec4
+vec8 = ti.types.vector(8, ti.f32)
 #: Traversal stack depth. The build splits by the median once a branch is
-#: DEPTH_CAP deep, so a tree is at most DEPTH_CAP + log2(n) levels deep.
+#: DEPTH_CAP deep, so a binary tree is at most DEPTH_CAP + log2(n) levels deep, the
+#: wide tree no deeper, and a walk keeps at most one stack entry per wide level.
 STACK_SIZE = 64
 DEPTH_CAP = 36
 LEAF_BITS = 3  # count - 1 in the low bits of ~ref
 INF = 3.0e38
+#: Key of a lane whose box the ray misses (the bits of the largest finite f32).
+KEY_INF = 0x7F7FFFFF
 
 
 @ti.func
@@ -75,25 +80,6 @@ def _safe_inverse(d):
 
 
 @ti.func
-def _bits(r):
-    return ti.Vector([ti.bit_cast(r.x, ti.f32), ti.bit_cast(r.y, ti.f32),
-                      ti.bit_cast(r.z, ti.f32)])
-
-
-@ti.func
-def _ray_box(lo_bits, hi_bits, inv_d, o_inv, t_max: ti.f32) -> ti.f32:
-    """Entry distance of the ray into the box, or INF if it misses before t_max.
-    o_inv = o * inv_d, so each slab is one multiply-add."""
-    t0 = _bits(lo_bits) * inv_d - o_inv
-    t1 = _bits(hi_bits) * inv_d - o_inv
-    t_near = ti.select(t0 < t1, t0, t1)
-    t_far = ti.select(t0 < t1, t1, t0)
-    enter = _max(_max(t_near.x, t_near.y), _max(t_near.z, 0.0))
-    leave = _min(_min(t_far.x, t_far.y), _min(t_far.z, t_max))
-    return enter if enter <= leave else INF
-
-
-@ti.func
 def _min(a, b):
     return a if a < b else b
 
@@ -104,9 +90,20 @@ def _max(a, b):
 
 
 @ti.func
-def _leaf_closest(tri: ti.template(), ref: ti.i32, o, d, best: ti.i32, best_t: ti.f32,
-                  bu: ti.f32, bv: ti.f32):
-    v = -ref - 1
+def _min8(v):
+    """Least of the 8 lanes of ``v`` (a tree of selects: 3 steps, vectorizable)."""
+    return _min(_min(_min(v[0], v[1]), _min(v[2], v[3])), _min(_min(v[4], v[5]), _min(v[6], v[7])))
+
+
+@ti.func
+def _leaf(tri: ti.template(), ref: ti.i32, o, d, best: ti.i32, best_t: ti.f32, bu: ti.f32,
+          bv: ti.f32):
+    """Test the triangles of leaf ``ref`` (< 0) one by one; keeps the nearest hit.
+
+    (A 4-wide test of a leaf's triangles as rows of 4 lanes was slower here: the
+    compiler groups the arithmetic along x, y, z instead of along the lanes, and the
+    early exits of the scalar test skip most of the work for most triangles.)"""
+    v = ~ref
     first = v >> LEAF_BITS
     for i in range(first, first + (v & ((1 << LEAF_BITS) - 1)) + 1):
         t, u, w = intersect_triangle(tri, i, o, d, best_t)
@@ -116,8 +113,111 @@ def _leaf_closest(tri: ti.template(), ref: ti.i32, o, d, best: ti.i32, best_t: t
 
 
 @ti.func
-def closest_hit(nodes: ti.template(), tri: ti.template(), n: ti.i32, o, d, t_max: ti.f32):
-    """Closest triangle along o + t d, t in (0, t_max).
+def walk_stack():
+    """A stack (keys, nodes) for :func:`closest_hit` and :func:`any_hit`: make one per
+    thread and pass it to every walk (zeroing it per walk would cost a sixth of a
+    short walk)."""
+    return (ti.Matrix([[0] * 8 for _ in ti.static(range(STACK_SIZE))], dt=ti.i32),
+            ti.Vector([0] * STACK_SIZE, dt=ti.i32))
+
+
+@ti.func
+def _walk(nodes: ti.template(), tri: ti.template(), o, d, t_max: ti.f32,
+          skey: ti.template(), snode: ti.template(), shadow: ti.template()):
+    """The walk of the 8-wide tree shared by :func:`closest_hit` and :func:`any_hit`.
+
+    A visit tests the node's 8 boxes and goes on to the nearest child hit. Each
+    child hit is a key: the bits of its entry distance (a float >= 0, so the bits
+    order as integers) with the lane number in the low 3 bits, so one minimum over
+    the 8 lanes gives the nearest child and its lane. The other children hit stay on
+    the stack as one entry (the node and its 8 keys, the lane taken set to KEY_INF);
+    a pop takes the nearest child left in the top entry, so children are visited
+    nearest first at every level without sorting, and an entry whose nearest child
+    lies beyond the closest hit so far is dropped whole. The stack holds at most one
+    entry per level of the tree. ``shadow``: stop at the first hit.
+    """
+    best = -1
+    best_t = t_max
+    bu = 0.0
+    bv = 0.0
+    inv = _safe_inverse(d)
+    oi = o * inv
+    # Rows of the near and far planes of each axis (lo or hi by the direction's sign).
+    nx = 0 if inv.x >= 0.0 else 1
+    ny = 2 if inv.y >= 0.0 else 3
+    nz = 4 if inv.z >= 0.0 else 5
+    fx = 1 - nx
+    fy = 5 - ny
+    fz = 9 - nz
+    sp = 0
+    k = 0
+    going = 1
+    # The root's own box first: most rays of a frame miss the objects altogether.
+    own = nodes[0, 7]
+    t0 = (ti.Vector([own[0], own[1], own[2]]) * inv - oi)
+    t1 = (ti.Vector([own[3], own[4], own[5]]) * inv - oi)
+    t_in = _max(_max(_max(_min(t0.x, t1.x), _min(t0.y, t1.y)), _min(t0.z, t1.z)), 0.0)
+    t_out = _min(_min(_min(_max(t0.x, t1.x), _max(t0.y, t1.y)), _max(t0.z, t1.z)), best_t)
+    if t_in > t_out:
+        going = 0
+    while going != 0:
+        if k >= 0:
+            lx = nodes[k, nx]
+            ly = nodes[k, ny]
+            lz = nodes[k, nz]
+            hx = nodes[k, fx]
+            hy = nodes[k, fy]
+            hz = nodes[k, fz]
+            key = ti.Vector([0] * 8, dt=ti.i32)
+            for j in ti.static(range(8)):
+                t_in = _max(_max(lx[j] * inv.x - oi.x, ly[j] * inv.y - oi.y),
+                            _max(lz[j] * inv.z - oi.z, 0.0))
+                t_out = _min(_min(hx[j] * inv.x - oi.x, hy[j] * inv.y - oi.y),
+                             _min(hz[j] * inv.z - oi.z, best_t))
+                key[j] = ((ti.bit_cast(t_in, ti.i32) & ~7) | j) if t_in <= t_out else KEY_INF
+            near = _min8(key)
+            if near != KEY_INF:
+                hits = 0
+                for j in ti.static(range(8)):
+                    hits += 1 if key[j] != KEY_INF else 0
+                if hits > 1 and sp < STACK_SIZE:
+                    for j in ti.static(range(8)):
+                        skey[sp, j] = KEY_INF if key[j] == near else key[j]
+                    snode[sp] = k
+                    sp += 1
+                k = ti.bit_cast(nodes[k, 6][near & 7], ti.i32)
+                continue
+        else:
+            best, best_t, bu, bv = _leaf(tri, k, o, d, best, best_t, bu, bv)
+            if ti.static(shadow):
+                if best >= 0:
+                    sp = 0
+        going = 0
+        limit = ti.bit_cast(best_t, ti.i32)
+        while sp > 0:
+            sp -= 1
+            rest = ti.Vector([0] * 8, dt=ti.i32)
+            for j in ti.static(range(8)):
+                rest[j] = skey[sp, j]
+            near = _min8(rest)
+            if (near & ~7) <= limit:
+                left = 0
+                for j in ti.static(range(8)):
+                    r = KEY_INF if rest[j] == near else rest[j]
+                    skey[sp, j] = r
+                    left += 1 if (r & ~7) <= limit else 0
+                k = ti.bit_cast(nodes[snode[sp], 6][near & 7], ti.i32)
+                if left > 0:
+                    sp += 1
+                going = 1
+                break
+    return best, best_t, bu, bv
+
+
+@ti.func
+def closest_hit(nodes: ti.template(), tri: ti.template(), n: ti.i32, o, d, t_max: ti.f32,
+                skey: ti.template(), snode: ti.template()):
+    """Closest triangle along o + t d, t in (0, t_max); skey, snode from :func:`walk_stack`.
 
     Returns (i, t, u, v): sorted triangle index (-1 on a miss), distance (m for a
     unit d) and barycentrics.
@@ -127,94 +227,19 @@ def closest_hit(nodes: ti.template(), tri: ti.template(), n: ti.i32, o, d, t_max
     bu = 0.0
     bv = 0.0
     if n > 0:
-        inv_d = _safe_inverse(d)
-        o_inv = o * inv_d
-        stack = ti.Vector([0] * STACK_SIZE, dt=ti.i32)
-        stack_t = ti.Vector([0.0] * STACK_SIZE, dt=ti.f32)
-        sp = 0
-        k = 0
-        while k >= 0:
-            ra = nodes[k, 0]
-            rb = nodes[k, 2]
-            ta = _ray_box(ra, nodes[k, 1], inv_d, o_inv, best_t)
-            tb = _ray_box(rb, nodes[k, 3], inv_d, o_inv, best_t)
-            a = ra.w
-            b = rb.w
-            if tb < ta:
-                a, b, ta, tb = b, a, tb, ta
-            k = -1
-            if ta < INF:
-                if a < 0:
-                    best, best_t, bu, bv = _leaf_closest(tri, a, o, d, best, best_t, bu, bv)
-                else:
-                    k = a
-            if tb < best_t:
-                if b < 0:
-                    best, best_t, bu, bv = _leaf_closest(tri, b, o, d, best, best_t, bu, bv)
-                elif k < 0:
-                    k = b
-                elif sp < STACK_SIZE:
-                    stack[sp] = b
-                    stack_t[sp] = tb
-                    sp += 1
-            # Next: the near child, else the nearest pushed node still before best_t.
-            while k < 0 and sp > 0:
-                sp -= 1
-                if stack_t[sp] < best_t:
-                    k = stack[sp]
+        best, best_t, bu, bv = _walk(nodes, tri, o, d, t_max, skey, snode, False)
     return best, best_t, bu, bv
 
 
 @ti.func
-def _leaf_any(tri: ti.template(), ref: ti.i32, o, d, t_max: ti.f32) -> ti.i32:
-    v = -ref - 1
-    first = v >> LEAF_BITS
-    hit = 0
-    for i in range(first, first + (v & ((1 << LEAF_BITS) - 1)) + 1):
-        if hit == 0:
-            t, _u, _w = intersect_triangle(tri, i, o, d, t_max)
-            if t < t_max:
-                hit = 1
-    return hit
-
-
-@ti.func
-def any_hit(nodes: ti.template(), tri: ti.template(), n: ti.i32, o, d, t_max: ti.f32) -> ti.i32:
+def any_hit(nodes: ti.template(), tri: ti.template(), n: ti.i32, o, d, t_max: ti.f32,
+            skey: ti.template(), snode: ti.template()) -> ti.i32:
     """1 if some triangle lies along o + t d with t in (0, t_max), else 0; the walk
     stops at the first one found (shadow rays)."""
     hit = 0
     if n > 0:
-        inv_d = _safe_inverse(d)
-        o_inv = o * inv_d
-        stack = ti.Vector([0] * STACK_SIZE, dt=ti.i32)
-        sp = 0
-        k = 0
-        while k >= 0:
-            ra = nodes[k, 0]
-            rb = nodes[k, 2]
-            ta = _ray_box(ra, nodes[k, 1], inv_d, o_inv, t_max)
-            tb = _ray_box(rb, nodes[k, 3], inv_d, o_inv, t_max)
-            a = ra.w
-            b = rb.w
-            k = -1
-            if ta < INF:
-                if a < 0:
-                    hit = _leaf_any(tri, a, o, d, t_max)
-                else:
-                    k = a
-            if tb < INF and hit == 0:
-                if b < 0:
-                    hit = _leaf_any(tri, b, o, d, t_max)
-                elif k < 0:
-                    k = b
-                elif sp < STACK_SIZE:
-                    stack[sp] = b
-                    sp += 1
-            if hit != 0:
-                k = -1
-            elif k < 0 and sp > 0:
-                sp -= 1
-                k = stack[sp]
+        best, _t, _u, _v = _walk(nodes, tri, o, d, t_max, skey, snode, True)
+        hit = 1 if best >= 0 else 0
     return hit
 
 
@@ -222,7 +247,7 @@ def any_hit(nodes: ti.template(), tri: ti.template(), n: ti.i32, o, d, t_max: ti
 
 
 @ti.kernel
-def _query_bvh(nodes: ti.types.ndarray(dtype=ivec4, ndim=2),
+def _query_bvh(nodes: ti.types.ndarray(dtype=vec8, ndim=2),
                tri: ti.types.ndarray(dtype=vec3, ndim=2),
                tri_id: ti.types.ndarray(dtype=ti.i32, ndim=1), n: ti.i32,
                origins: ti.types.ndarray(dtype=vec3, ndim=1),
@@ -231,10 +256,11 @@ def _query_bvh(nodes: ti.types.ndarray(dtype=ivec4, ndim=2),
                hit_t: ti.types.ndarray(dtype=ti.f32, ndim=1),
                hit_any: ti.types.ndarray(dtype=ti.i32, ndim=1)):
     for r in range(origins.shape[0]):
-        i, t, _u, _v = closest_hit(nodes, tri, n, origins[r], dirs[r], t_max)
+        skey, snode = walk_stack()
+        i, t, _u, _v = closest_hit(nodes, tri, n, origins[r], dirs[r], t_max, skey, snode)
         hit_id[r] = tri_id[i] if i >= 0 else -1
         hit_t[r] = t if i >= 0 else INF
-        hit_any[r] = any_hit(nodes, tri, n, origins[r], dirs[r], t_max)
+        hit_any[r] = any_hit(nodes, tri, n, origins[r], dirs[r], t_max, skey, snode)
 
 
 @ti.kernel

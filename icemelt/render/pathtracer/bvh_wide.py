@@ -1,0 +1,90 @@
+"""The 8-wide tree the path tracer walks, collapsed from the binary SAH tree (host, numpy).
+
+The binary tree of :mod:`.bvh` is what the SAH build makes; the walk uses a wider
+one, as Embree and most CPU ray tracers do (Wald et al. 2008, "Getting rid of
+packets"; Ylitie et al. 2017 collapse a binary tree the same way): each node holds
+up to 8 children, and one visit tests all 8 boxes at once in 8-wide vector
+arithmetic (the box rows below are laid out so the compiler loads each as one
+vector). Leaves stay those of the binary tree (up to ``leaf_max`` sorted
+triangles, tested one by one). The collapse is greedy: a wide node starts with its binary node's two
+children and repeatedly opens the internal child of largest surface area until it
+has 8 children or only leaves. Every binary node is expanded at once (numpy, a
+few operations per round, 6 rounds); the wide nodes are then those reached from
+the root, numbered breadth first.
+
+Layout: ``nodes[w]`` is 8 rows of 8 ``f32`` lanes, one lane per child::
+
+    lo x, hi x, lo y, hi y, lo z, hi z, ref (i32 bits), own box
+
+where the last row holds the node's own box (lo x, y, z, hi x, y, z, 0, 0; the
+union of its lanes), which the walks test once for the root before anything else.
+
+A ref >= 0 is a wide node (0 the root); a ref < 0 a leaf, coded as in the binary
+tree (``~ref = 8 * first + count - 1``, see :mod:`.traversal`). An empty lane has an
+inverted box (lo 1 > hi -1 on every axis): no ray enters it, and its slab
+distances stay finite for any ray.
+"""
+import numpy as np
+
+WIDTH = 8
+NODE_ROWS = 8
+EXPAND_ROUNDS = WIDTH - 2
+
+
+def _half_area(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    e = np.maximum(hi - lo, 0.0)
+    return e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2] + e[..., 2] * e[..., 0]
+
+
+def collapse(lo: np.ndarray, hi: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """The wide nodes, (w, 8, 8) float32, of a binary tree.
+
+    lo, hi: (m, 2, 3) child boxes of each binary node; ref: (m, 2) child refs
+    (>= 0 node, < 0 leaf), as :meth:`BVH.tree` gives them.
+    """
+    m = ref.shape[0]
+    rf = ref.reshape(-1).astype(np.int64)  # slot q = 2 k + side
+    lo_f = lo.reshape(-1, 3)
+    hi_f = hi.reshape(-1, 3)
+    # A leaf slot is never opened: area -1 (a flat box has area 0 and still opens).
+    area = np.where(rf >= 0, _half_area(lo_f, hi_f), -1.0)
+    slots = np.full((m, WIDTH), -1, np.int64)
+    slots[:, 0] = 2 * np.arange(m)
+    slots[:, 1] = 2 * np.arange(m) + 1
+    used = np.full(m, 2, np.int64)
+    for _ in range(EXPAND_ROUNDS):
+        a = np.where(slots >= 0, area[np.maximum(slots, 0)], -1.0)
+        j = np.argmax(a, axis=1)
+        rows = np.flatnonzero(a[np.arange(m), j] >= 0.0)
+        if rows.size == 0:
+            break
+        jr = j[rows]
+        child = rf[slots[rows, jr]]
+        slots[rows, jr] = 2 * child
+        slots[rows, used[rows]] = 2 * child + 1
+        used[rows] += 1
+    # Wide nodes: the root, then every binary node an internal lane points at.
+    wide_of = np.full(m, -1, np.int64)
+    order = []
+    frontier = np.zeros(1, np.int64)
+    total = 0
+    while frontier.size:
+        wide_of[frontier] = np.arange(total, total + frontier.size)
+        order.append(frontier)
+        total += frontier.size
+        s = slots[frontier]
+        nxt = rf[s[s >= 0]]
+        frontier = nxt[nxt >= 0]
+    order = np.concatenate(order)
+    s = slots[order]  # (w, 8)
+    valid = s >= 0
+    q = np.maximum(s, 0)
+    nodes = np.zeros((total, NODE_ROWS, WIDTH), np.float32)
+    for axis in range(3):
+        nodes[:, 2 * axis] = np.where(valid, lo_f[q, axis], 1.0)
+        nodes[:, 2 * axis + 1] = np.where(valid, hi_f[q, axis], -1.0)
+        nodes[:, 7, axis] = np.where(valid, lo_f[q, axis], np.inf).min(axis=1)
+        nodes[:, 7, 3 + axis] = np.where(valid, hi_f[q, axis], -np.inf).max(axis=1)
+    child = np.where(rf[q] >= 0, wide_of[np.maximum(rf[q], 0)], rf[q])
+    nodes[:, 6] = np.where(valid, child, 0).astype(np.int32).view(np.float32)
+    return nodes
