@@ -1,5 +1,6 @@
-/* The closest-hit walk of icemelt.render.pathtracer.traversal in plain C, one thread,
- * on the tree and rays that `python benchmarks/bvh_traversal.py --dump DIR` writes:
+/* The closest-hit walk of the binary tree of icemelt.render.pathtracer.bvh in plain C,
+ * one thread, on the tree and rays that `python benchmarks/bvh_traversal.py --dump DIR`
+ * writes (the path tracer itself walks the 8-wide tree collapsed from it):
  *
  *     gcc -O3 -march=native -ffast-math -o /tmp/bvh_walk benchmarks/bvh_traversal.c -lm
  *     /tmp/bvh_walk DIR

@@ -2,17 +2,25 @@
 
     python benchmarks/bvh_traversal.py [--rays 400000] [--threads 1] [--dump DIR]
 
-Random rays from a sphere of radius 3 towards random points of [-1.2, 1.2]^3 (about
-60 % hit the unit icosphere), traced by ``traversal.closest_hit`` and
-``traversal.any_hit`` in one kernel launch each (best of --repeat after a warm-up).
-Prints milliseconds, rays per second, node visits and leaf visits per closest-hit
-ray (by a copy of the walk that counts, below) and nanoseconds per visit; the hits
-are checked against ``BVH.closest_hits`` (the same walk through the query kernel).
+Three sets of rays against the unit icosphere, each traced by
+``traversal.closest_hit`` and ``traversal.any_hit`` (the 8-wide walks) in one
+kernel launch (best of --repeat after a warm-up; one walk stack per 64 rays, as the
+path tracer keeps one per pixel):
 
-``--dump DIR`` writes the node records, triangles, rays and closest-hit distances as
-raw little-endian files (nodes.bin, tri.bin, o.bin, d.bin, ref_t.bin) for
-``benchmarks/bvh_traversal.c``, the same walk in plain C, to compare the code Taichi
-generates with a C compiler's on the same tree and rays.
+* ``outside``: from a sphere of radius 3 towards random points of [-1.2, 1.2]^3
+  (about 60 % hit);
+* ``inside``: from just inside the surface (radius 0.999) inwards, as refracted
+  rays inside ice (all hit the far side);
+* ``miss``: from radius 3 outwards (none enters the root box).
+
+Prints milliseconds, M rays/s and ns per ray for each, the tree sizes, and checks
+the closest hits against the brute-force query (``BVH.closest_hits_brute``) on a
+subset.
+
+``--dump DIR`` writes the binary node records, triangles, ``outside`` rays and their
+closest-hit distances as raw little-endian files (nodes.bin, tri.bin, o.bin, d.bin,
+ref_t.bin) for ``benchmarks/bvh_traversal.c``: the binary tree's walk in plain C, a
+reference for what a C compiler makes of a scalar two-box walk.
 """
 import argparse
 import os
@@ -22,6 +30,25 @@ import time
 import numpy as np
 
 from icemelt import runtime
+
+CHUNK = 64  # rays per walk stack
+
+
+def rays(kind: str, n: int, rng):
+    o = rng.normal(size=(n, 3))
+    o /= np.linalg.norm(o, axis=1, keepdims=True)
+    if kind == "outside":
+        o *= 3.0
+        d = rng.uniform(-1.2, 1.2, size=(n, 3)) - o
+    elif kind == "inside":
+        o *= 0.999
+        r = rng.normal(size=(n, 3))
+        d = -o + 0.8 * r / np.linalg.norm(r, axis=1, keepdims=True)
+    else:
+        o *= 3.0
+        d = o + 0.3 * rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return o.astype(np.float32), d.astype(np.float32)
 
 
 def main(argv=None) -> int:
@@ -39,115 +66,73 @@ def main(argv=None) -> int:
     from icemelt.render.pathtracer import traversal as tv
     from icemelt.render.pathtracer.bvh import BVH
 
-    vec3, ivec4 = ti.math.vec3, ti.math.ivec4
+    vec3 = ti.math.vec3
     mesh = trimesh.creation.icosphere(5, radius=1.0)
     corners = np.asarray(mesh.vertices, np.float32)[np.asarray(mesh.faces)]
     bvh = BVH(capacity=len(corners))
     bvh.build(corners)
-    n = args.rays
+    n = (args.rays // CHUNK) * CHUNK
     rng = np.random.default_rng(1)
-    o = rng.normal(size=(n, 3))
-    o = 3.0 * o / np.linalg.norm(o, axis=1, keepdims=True)
-    d = rng.uniform(-1.2, 1.2, size=(n, 3)) - o
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    o, d = o.astype(np.float32), d.astype(np.float32)
     O, D, out = ti.ndarray(vec3, n), ti.ndarray(vec3, n), ti.ndarray(ti.f32, n)
-    O.from_numpy(o)
-    D.from_numpy(d)
-    nodes_t = ti.types.ndarray(dtype=ivec4, ndim=2)
+    wide_t = ti.types.ndarray(dtype=ti.types.vector(8, ti.f32), ndim=2)
     tri_t = ti.types.ndarray(dtype=vec3, ndim=2)
     rays_t = ti.types.ndarray(dtype=vec3, ndim=1)
     f32_t = ti.types.ndarray(dtype=ti.f32, ndim=1)
-    i32_t = ti.types.ndarray(dtype=ti.i32, ndim=1)
 
     @ti.kernel
-    def closest(nodes: nodes_t, tri: tri_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
-        for r in range(O.shape[0]):
-            i, t, _u, _v = tv.closest_hit(nodes, tri, m, O[r], D[r], tv.INF)
-            out[r] = t if i >= 0 else -1.0
+    def closest(nodes: wide_t, tri: tri_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
+        for c in range(O.shape[0] // CHUNK):
+            skey, snode = tv.walk_stack()
+            for j in range(CHUNK):
+                r = c * CHUNK + j
+                i, t, _u, _v = tv.closest_hit(nodes, tri, m, O[r], D[r], tv.INF, skey, snode)
+                out[r] = t if i >= 0 else -1.0
 
     @ti.kernel
-    def any_(nodes: nodes_t, tri: tri_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
-        for r in range(O.shape[0]):
-            out[r] = ti.cast(tv.any_hit(nodes, tri, m, O[r], D[r], tv.INF), ti.f32)
-
-    @ti.kernel
-    def count(nodes: nodes_t, tri: tri_t, O: rays_t, D: rays_t, vis: i32_t, lv: i32_t):
-        # closest_hit's walk, counting node and leaf visits
-        for r in range(O.shape[0]):
-            o, d = O[r], D[r]
-            best, best_t, bu, bv = -1, tv.INF, 0.0, 0.0
-            inv_d = tv._safe_inverse(d)
-            o_inv = o * inv_d
-            stack = ti.Vector([0] * tv.STACK_SIZE, dt=ti.i32)
-            stack_t = ti.Vector([0.0] * tv.STACK_SIZE, dt=ti.f32)
-            sp, k, visits, leaves = 0, 0, 0, 0
-            while k >= 0:
-                visits += 1
-                ra, rb = nodes[k, 0], nodes[k, 2]
-                ta = tv._ray_box(ra, nodes[k, 1], inv_d, o_inv, best_t)
-                tb = tv._ray_box(rb, nodes[k, 3], inv_d, o_inv, best_t)
-                a, b = ra.w, rb.w
-                if tb < ta:
-                    a, b, ta, tb = b, a, tb, ta
-                k = -1
-                if ta < tv.INF:
-                    if a < 0:
-                        leaves += 1
-                        best, best_t, bu, bv = tv._leaf_closest(tri, a, o, d, best, best_t, bu, bv)
-                    else:
-                        k = a
-                if tb < best_t:
-                    if b < 0:
-                        leaves += 1
-                        best, best_t, bu, bv = tv._leaf_closest(tri, b, o, d, best, best_t, bu, bv)
-                    elif k < 0:
-                        k = b
-                    elif sp < tv.STACK_SIZE:
-                        stack[sp] = b
-                        stack_t[sp] = tb
-                        sp += 1
-                while k < 0 and sp > 0:
-                    sp -= 1
-                    if stack_t[sp] < best_t:
-                        k = stack[sp]
-            vis[r] = visits
-            lv[r] = leaves
+    def any_(nodes: wide_t, tri: tri_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
+        for c in range(O.shape[0] // CHUNK):
+            skey, snode = tv.walk_stack()
+            for j in range(CHUNK):
+                r = c * CHUNK + j
+                out[r] = ti.cast(tv.any_hit(nodes, tri, m, O[r], D[r], tv.INF, skey, snode),
+                                 ti.f32)
 
     def best_of(kernel):
-        kernel(bvh.nodes, bvh.tri, bvh.n, O, D, out)
+        kernel(bvh.wide, bvh.tri, bvh.n, O, D, out)
         ti.sync()
         times = []
         for _ in range(args.repeat):
             t0 = time.perf_counter()
-            kernel(bvh.nodes, bvh.tri, bvh.n, O, D, out)
+            kernel(bvh.wide, bvh.tri, bvh.n, O, D, out)
             ti.sync()
             times.append(time.perf_counter() - t0)
         return min(times), out.to_numpy()
 
-    t_closest, t_hit = best_of(closest)
-    t_any, any_hit = best_of(any_)
-    vis, lv = ti.ndarray(ti.i32, n), ti.ndarray(ti.i32, n)
-    count(bvh.nodes, bvh.tri, O, D, vis, lv)
-    visits, leaves = vis.to_numpy().mean(), lv.to_numpy().mean()
-    hid, ht = bvh.closest_hits(o, d)
-    ref = np.where(hid >= 0, ht, -1.0).astype(np.float32)
-    bad = int((np.abs(ref - t_hit) > 1e-4).sum()) + int(((any_hit > 0) != (ref >= 0)).sum())
-    print(f"icosphere: {bvh.n} triangles, {bvh.n_nodes} nodes; {n} rays, {(ref >= 0).mean():.0%} "
-          f"hit; {info.threads} CPU thread(s) on {info.arch}")
-    print(f"closest hit: {1e3 * t_closest:7.1f} ms  {n / t_closest / 1e6:5.2f} M rays/s  "
-          f"{visits:.1f} visits, {leaves:.1f} leaves per ray  "
-          f"{1e9 * t_closest * info.threads / n / visits:.1f} ns per visit (thread time)")
-    print(f"any hit:     {1e3 * t_any:7.1f} ms  {n / t_any / 1e6:5.2f} M rays/s")
+    print(f"icosphere: {bvh.n} triangles, {bvh.n_nodes} binary nodes, {bvh.n_wide} wide nodes; "
+          f"{n} rays per set; {info.threads} CPU thread(s) on {info.arch}")
+    bad = 0
+    for kind in ("outside", "inside", "miss"):
+        o, d = rays(kind, n, rng)
+        O.from_numpy(o)
+        D.from_numpy(d)
+        t_closest, t_hit = best_of(closest)
+        t_any, hit_any = best_of(any_)
+        k = min(n, 20_000)
+        _, ref = bvh.closest_hits_brute(o[:k], d[:k])
+        ref = np.where(np.isfinite(ref), ref, -1.0).astype(np.float32)
+        bad += int((np.abs(ref - t_hit[:k]) > 1e-4).sum()) + int(((hit_any[:k] > 0) != (ref >= 0)).sum())
+        print(f"{kind:8s} ({(t_hit >= 0).mean():4.0%} hit)  closest hit {1e3 * t_closest:7.1f} ms "
+              f"{n / t_closest / 1e6:5.2f} M rays/s {1e9 * t_closest * info.threads / n:5.0f} ns/ray "
+              f"(thread time)   any hit {1e3 * t_any:7.1f} ms {n / t_any / 1e6:5.2f} M rays/s")
+        if args.dump and kind == "outside":
+            os.makedirs(args.dump, exist_ok=True)
+            bvh.nodes.to_numpy()[:bvh.n_nodes].astype("<i4").tofile(os.path.join(args.dump, "nodes.bin"))
+            bvh.tri.to_numpy()[:bvh.n].astype("<f4").tofile(os.path.join(args.dump, "tri.bin"))
+            o.astype("<f4").tofile(os.path.join(args.dump, "o.bin"))
+            d.astype("<f4").tofile(os.path.join(args.dump, "d.bin"))
+            t_hit.astype("<f4").tofile(os.path.join(args.dump, "ref_t.bin"))
     if bad:
-        print(f"{bad} rays disagree with BVH.closest_hits", file=sys.stderr)
-    if args.dump:
-        os.makedirs(args.dump, exist_ok=True)
-        bvh.nodes.to_numpy()[:bvh.n_nodes].astype("<i4").tofile(os.path.join(args.dump, "nodes.bin"))
-        bvh.tri.to_numpy()[:bvh.n].astype("<f4").tofile(os.path.join(args.dump, "tri.bin"))
-        o.astype("<f4").tofile(os.path.join(args.dump, "o.bin"))
-        d.astype("<f4").tofile(os.path.join(args.dump, "d.bin"))
-        ref.astype("<f4").tofile(os.path.join(args.dump, "ref_t.bin"))
+        print(f"{bad} rays disagree with BVH.closest_hits_brute", file=sys.stderr)
     return 1 if bad else 0
 
 

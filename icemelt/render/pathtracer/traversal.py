@@ -100,9 +100,9 @@ def _leaf(tri: ti.template(), ref: ti.i32, o, d, best: ti.i32, best_t: ti.f32, b
           bv: ti.f32):
     """Test the triangles of leaf ``ref`` (< 0) one by one; keeps the nearest hit.
 
-    (A 4-wide test of a leaf's triangles as rows of 4 lanes was slower here: the
-    compiler groups the arithmetic along x, y, z instead of along the lanes, and the
-    early exits of the scalar test skip most of the work for most triangles.)"""
+    (Tried and slower: a 4-wide test of a leaf's triangles as rows of 4 lanes -- the
+    compiler groups the arithmetic along x, y, z instead of along the lanes -- and a
+    test without early exits, choosing the hit by selects.)"""
     v = ~ref
     first = v >> LEAF_BITS
     for i in range(first, first + (v & ((1 << LEAF_BITS) - 1)) + 1):
@@ -180,11 +180,11 @@ def _walk(nodes: ti.template(), tri: ti.template(), o, d, t_max: ti.f32,
                 hits = 0
                 for j in ti.static(range(8)):
                     hits += 1 if key[j] != KEY_INF else 0
-                if hits > 1 and sp < STACK_SIZE:
-                    for j in ti.static(range(8)):
-                        skey[sp, j] = KEY_INF if key[j] == near else key[j]
-                    snode[sp] = k
-                    sp += 1
+                # Written always, kept when another child was hit (no branch to mispredict).
+                for j in ti.static(range(8)):
+                    skey[sp, j] = KEY_INF if key[j] == near else key[j]
+                snode[sp] = k
+                sp = _min(sp + (1 if hits > 1 else 0), STACK_SIZE - 1)
                 k = ti.bit_cast(nodes[k, 6][near & 7], ti.i32)
                 continue
         else:
