@@ -126,8 +126,10 @@ class BVH:
         self.tri_nrm = ti.ndarray(vec3, (cap, 3))
         self.tri_mat = ti.ndarray(ti.i32, cap)
         self.tri_id = ti.ndarray(ti.i32, cap)
-        # The wide tree the walks use: at most one wide node per binary node.
-        self.wide = ti.ndarray(ti.types.vector(WIDTH, ti.f32), (cap, NODE_ROWS))
+        # The wide tree the walks use (about one wide node per 4-5 triangles; grown
+        # in _widen when a tree needs more).
+        self.wide = ti.ndarray(ti.types.vector(WIDTH, ti.f32), (cap // 3 + 2, NODE_ROWS))
+        self._host_nodes = np.zeros((0, 4, 4), np.int32)
 
     def build(self, corners: np.ndarray, normals: Optional[np.ndarray] = None,
               materials: Optional[np.ndarray] = None) -> BuildStats:
@@ -218,6 +220,7 @@ class BVH:
                 rec[0, side, 3] = -1  # leaf: first 0, count 1
             self.n_nodes, self.depth = 1, 1
             self.nodes.from_numpy(rec)
+            self._host_nodes = rec
             return
         m = self.n_nodes
         raw = self._raw_nodes.to_numpy()
@@ -244,12 +247,16 @@ class BVH:
             r = out[:m, side, 3]
             out[:m, side, 3] = np.where(r >= 0, dfs[np.maximum(r, 0)], r)
         self.nodes.from_numpy(out)
+        self._host_nodes = out
 
     def _widen(self) -> None:
         """The 8-wide tree the walks use (:mod:`.bvh_wide`), from the binary one."""
-        t = self.tree()
+        t = _records(self._host_nodes[:self.n_nodes])
         nodes = collapse(t["lo"], t["hi"], t["ref"])
-        w = np.zeros((self.capacity, NODE_ROWS, WIDTH), np.float32)
+        if len(nodes) > self.wide.shape[0]:
+            self.wide = ti.ndarray(ti.types.vector(WIDTH, ti.f32),
+                                   (int(len(nodes) * _GROWTH) + 1, NODE_ROWS))
+        w = np.zeros((self.wide.shape[0], NODE_ROWS, WIDTH), np.float32)
         w[:len(nodes)] = nodes
         self.wide.from_numpy(w)
         self.n_wide = len(nodes)
@@ -269,16 +276,7 @@ class BVH:
         """The node records as numpy arrays (for checks): ``lo``, ``hi`` (m, 2, 3)
         float32 boxes of children a and b, ``ref`` (m, 2) int32 their refs; leaves
         as ``first``/``count`` (m, 2), -1/0 where the child is a node."""
-        raw = self.nodes.to_numpy()[:self.n_nodes]
-        rec = raw[:, [0, 2]]
-        lo = np.ascontiguousarray(rec[..., :3]).view(np.float32)
-        hi = np.ascontiguousarray(raw[:, [1, 3], :3]).view(np.float32)
-        ref = rec[..., 3]
-        code = np.where(ref < 0, ~ref, 0)
-        leaf = ref < 0
-        return {"lo": lo, "hi": hi, "ref": ref,
-                "first": np.where(leaf, code >> LEAF_BITS, -1),
-                "count": np.where(leaf, (code & ((1 << LEAF_BITS) - 1)) + 1, 0)}
+        return _records(self.nodes.to_numpy()[:self.n_nodes])
 
     def _query(self, origins, dirs, t_max, brute: bool):
         origins = np.ascontiguousarray(origins, dtype=np.float32).reshape(-1, 3)
@@ -313,6 +311,19 @@ class BVH:
         """(m,) bool: whether each ray meets a triangle at t in (0, t_max), by the
         any-hit walk of shadow rays (``brute``: by testing every triangle)."""
         return self._query(origins, dirs, t_max, brute)[2]
+
+
+def _records(raw: np.ndarray) -> Dict[str, np.ndarray]:
+    """:meth:`BVH.tree` of binary records ``raw`` (m, 4, 4) int32."""
+    rec = raw[:, [0, 2]]
+    lo = np.ascontiguousarray(rec[..., :3]).view(np.float32)
+    hi = np.ascontiguousarray(raw[:, [1, 3], :3]).view(np.float32)
+    ref = rec[..., 3]
+    code = np.where(ref < 0, ~ref, 0)
+    leaf = ref < 0
+    return {"lo": lo, "hi": hi, "ref": ref,
+            "first": np.where(leaf, code >> LEAF_BITS, -1),
+            "count": np.where(leaf, (code & ((1 << LEAF_BITS) - 1)) + 1, 0)}
 
 
 #: The former name (a linear BVH), kept for callers.

@@ -1,16 +1,17 @@
 """The 8-wide tree the path tracer walks, collapsed from the binary SAH tree (host, numpy).
 
-The binary tree of :mod:`.bvh` is what the SAH build makes; the walk uses a wider
-one, as Embree and most CPU ray tracers do (Wald et al. 2008, "Getting rid of
-packets"; Ylitie et al. 2017 collapse a binary tree the same way): each node holds
-up to 8 children, and one visit tests all 8 boxes at once in 8-wide vector
-arithmetic (the box rows below are laid out so the compiler loads each as one
-vector). Leaves stay those of the binary tree (up to ``leaf_max`` sorted
-triangles, tested one by one). The collapse is greedy: a wide node starts with its binary node's two
-children and repeatedly opens the internal child of largest surface area until it
-has 8 children or only leaves. Every binary node is expanded at once (numpy, a
-few operations per round, 6 rounds); the wide nodes are then those reached from
-the root, numbered breadth first.
+The binary tree of :mod:`.bvh` is what the SAH build makes; the walks use a wider
+one, as Embree and most CPU ray tracers do (Wald, Benthin, Boulos 2008, "Getting
+rid of packets"; Dammertz et al. 2008, "Shallow bounding volume hierarchies"): each
+node holds up to 8 children, and one visit tests all 8 boxes at once in 8-wide
+vector arithmetic (the box rows below are laid out so the compiler loads each as
+one vector). Leaves stay those of the binary tree (up to ``leaf_max`` sorted
+triangles, tested one by one). The collapse is greedy: a wide node starts with its
+binary node's two children and repeatedly opens the internal child of largest
+surface area until it has 8 children or only leaves (an SAH-optimal collapse,
+Ylitie et al. 2017, would pack the small subtrees near the leaves better). The
+wide nodes of a level are expanded together (numpy, a few operations per round, 6
+rounds), from the root down, and numbered breadth first.
 
 Layout: ``nodes[w]`` is 8 rows of 8 ``f32`` lanes, one lane per child::
 
@@ -42,41 +43,40 @@ def collapse(lo: np.ndarray, hi: np.ndarray, ref: np.ndarray) -> np.ndarray:
     lo, hi: (m, 2, 3) child boxes of each binary node; ref: (m, 2) child refs
     (>= 0 node, < 0 leaf), as :meth:`BVH.tree` gives them.
     """
-    m = ref.shape[0]
     rf = ref.reshape(-1).astype(np.int64)  # slot q = 2 k + side
     lo_f = lo.reshape(-1, 3)
     hi_f = hi.reshape(-1, 3)
     # A leaf slot is never opened: area -1 (a flat box has area 0 and still opens).
     area = np.where(rf >= 0, _half_area(lo_f, hi_f), -1.0)
-    slots = np.full((m, WIDTH), -1, np.int64)
-    slots[:, 0] = 2 * np.arange(m)
-    slots[:, 1] = 2 * np.arange(m) + 1
-    used = np.full(m, 2, np.int64)
-    for _ in range(EXPAND_ROUNDS):
-        a = np.where(slots >= 0, area[np.maximum(slots, 0)], -1.0)
-        j = np.argmax(a, axis=1)
-        rows = np.flatnonzero(a[np.arange(m), j] >= 0.0)
-        if rows.size == 0:
-            break
-        jr = j[rows]
-        child = rf[slots[rows, jr]]
-        slots[rows, jr] = 2 * child
-        slots[rows, used[rows]] = 2 * child + 1
-        used[rows] += 1
-    # Wide nodes: the root, then every binary node an internal lane points at.
-    wide_of = np.full(m, -1, np.int64)
-    order = []
+    # Level by level from the root: expand the level's wide nodes, whose internal
+    # lanes are the next level's.
+    levels = []
     frontier = np.zeros(1, np.int64)
-    total = 0
     while frontier.size:
-        wide_of[frontier] = np.arange(total, total + frontier.size)
-        order.append(frontier)
-        total += frontier.size
-        s = slots[frontier]
-        nxt = rf[s[s >= 0]]
+        f = frontier.size
+        slots = np.full((f, WIDTH), -1, np.int64)
+        slots[:, 0] = 2 * frontier
+        slots[:, 1] = 2 * frontier + 1
+        used = np.full(f, 2, np.int64)
+        for _ in range(EXPAND_ROUNDS):
+            a = np.where(slots >= 0, area[np.maximum(slots, 0)], -1.0)
+            j = np.argmax(a, axis=1)
+            rows = np.flatnonzero(a[np.arange(f), j] >= 0.0)
+            if rows.size == 0:
+                break
+            jr = j[rows]
+            child = rf[slots[rows, jr]]
+            slots[rows, jr] = 2 * child
+            slots[rows, used[rows]] = 2 * child + 1
+            used[rows] += 1
+        levels.append((frontier, slots))
+        nxt = rf[slots[slots >= 0]]
         frontier = nxt[nxt >= 0]
-    order = np.concatenate(order)
-    s = slots[order]  # (w, 8)
+    order = np.concatenate([fr for fr, _ in levels])
+    total = order.size
+    wide_of = np.full(ref.shape[0], -1, np.int64)
+    wide_of[order] = np.arange(total)
+    s = np.concatenate([sl for _, sl in levels])  # (w, 8), in order
     valid = s >= 0
     q = np.maximum(s, 0)
     nodes = np.zeros((total, NODE_ROWS, WIDTH), np.float32)
