@@ -117,3 +117,51 @@ def test_vulkan_full_step_matches_cpu(tmp_path):
     assert vk["thermal"] == pytest.approx(cpu["thermal"], rel=1e-4)
     assert vk["body_z"] == pytest.approx(cpu["body_z"], abs=1e-4)  # metres
     assert vk["z_ice"] == pytest.approx(cpu["z_ice"], abs=1e-4)
+
+
+#: The path tracer's tree and walks through SPIR-V: a 1 280-triangle ice sphere on the
+#: reference scene's ground under its sun, closest hits against brute force, a small
+#: picture against the CPU's.
+TRACE_SCRIPT = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    import trimesh
+    from icemelt import runtime
+    arch = sys.argv[1]
+    try:
+        runtime.init(arch)
+    except Exception as e:
+        print(json.dumps({"unavailable": str(e)}))
+        raise SystemExit(0)
+    from icemelt.render.pathtracer import PathTracer, reference as ref
+    from icemelt.scene.render_schema import Render
+    ball = trimesh.creation.icosphere(3, radius=0.5)
+    ball.apply_translation((0.0, 0.0, 0.501))
+    pt = PathTracer(Render.model_validate(ref.render_settings("sphere", (32, 18), 8)),
+                    bounds=((-0.5, -0.5, 0.0), (0.5, 0.5, 1.0)))
+    pt.set_meshes([(ball, "ice")])
+    rng = np.random.default_rng(2)
+    o = rng.normal(size=(400, 3))
+    o = 2.0 * o / np.linalg.norm(o, axis=1, keepdims=True) + (0.0, 0.0, 0.5)
+    d = rng.uniform(-0.45, 0.45, (400, 3)) + (0.0, 0.0, 0.5) - o
+    ids, t = pt.bvh.closest_hits(o, d)
+    ref_ids, _ = pt.bvh.closest_hits_brute(o, d)
+    img = pt.render(8)
+    print(json.dumps({"arch": runtime.current().arch, "wide": pt.bvh.n_wide,
+                      "hits": int((ids >= 0).sum()), "same": int((ids == ref_ids).sum()),
+                      "mean": float(img.mean()), "centre": float(img[6:12, 13:19].mean())}))
+""")
+
+
+def test_vulkan_path_tracer_matches_cpu(tmp_path):
+    vk = _run("vulkan", tmp_path, TRACE_SCRIPT)
+    if "unavailable" in vk:
+        pytest.skip(f"no Vulkan device: {vk['unavailable']}")
+    cpu = _run("cpu", tmp_path, TRACE_SCRIPT)
+    assert vk["arch"] == "vulkan"
+    assert vk["wide"] == cpu["wide"]                      # the same tree
+    assert vk["hits"] >= 200 and vk["same"] == 400         # every ray as brute force
+    # Measured: the same picture to float precision. Without the sphere the mean is
+    # 0.7 % higher and the centre 0.24 % lower.
+    assert vk["mean"] == pytest.approx(cpu["mean"], rel=2e-3)
+    assert vk["centre"] == pytest.approx(cpu["centre"], rel=1e-3)

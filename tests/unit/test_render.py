@@ -218,6 +218,24 @@ def test_bvh_wide_tree_is_a_collapse_of_the_binary_one(which):
         np.testing.assert_array_equal(w["own_hi"][k], w["hi"][k][used[k]].max(axis=0))
 
 
+def test_bvh_inconsistent_records_are_a_backend_error():
+    """A tree whose nodes were lost (as the Vulkan backend's build did on a 20 480-
+    triangle sphere) stops with BackendUnavailable, not an IndexError or a picture
+    without the objects."""
+    from icemelt.runtime import BackendUnavailable
+
+    bvh = LBVH()
+    leaf = lambda first, count: ~((first << 3) + count - 1)  # noqa: E731
+    good_a = np.array([1, leaf(0, 2)])
+    good_b = np.array([2, leaf(2, 1)])
+    bvh._check_records(np.array([1, leaf(0, 2), leaf(3, 1)]), np.array([2, leaf(2, 1), leaf(4, 2)]), 6)
+    for a, b, n in ((good_a, good_b, 3),                                   # a node lost
+                    (np.array([1, 1]), np.array([leaf(0, 1), leaf(1, 1)]), 2),  # one twice
+                    (np.array([1, leaf(0, 2)]), np.array([leaf(2, 1), leaf(3, 1)]), 5)):  # 4 of 5
+        with pytest.raises(BackendUnavailable, match="inconsistent tree"):
+            bvh._check_records(a, b, n)
+
+
 def test_bvh_any_hit_matches_brute_force():
     rng = np.random.default_rng(5)
     corners = rng.random((800, 1, 3)) + 0.05 * rng.standard_normal((800, 3, 3))

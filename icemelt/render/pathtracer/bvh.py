@@ -226,6 +226,7 @@ class BVH:
         raw = self._raw_nodes.to_numpy()
         level = self._node_level.to_numpy()[:m]
         a, b = raw[:m, 0, 3], raw[:m, 2, 3]
+        self._check_records(a, b, n)
         by_level = np.argsort(level, kind="stable")
         bounds = np.searchsorted(level[by_level], np.arange(level.max() + 2))
         groups = [by_level[bounds[i]:bounds[i + 1]] for i in range(len(bounds) - 1)]
@@ -248,6 +249,28 @@ class BVH:
             out[:m, side, 3] = np.where(r >= 0, dfs[np.maximum(r, 0)], r)
         self.nodes.from_numpy(out)
         self._host_nodes = out
+
+    def _check_records(self, a: np.ndarray, b: np.ndarray, n: int) -> None:
+        """Raise BackendUnavailable unless the refs ``a``, ``b`` of the built records make
+        a tree: every node but the root referenced once, leaves holding n triangles.
+
+        (Seen on Vulkan, Mesa lavapipe, for a 20 480-triangle sphere while 3 000-triangle
+        soups build exactly: the level kernels lose nodes there.)"""
+        m = len(a)
+        refs = np.concatenate([a, b])
+        inner = refs[refs >= 0]
+        leaves = ~refs[refs < 0]
+        held = int(((leaves & ((1 << LEAF_BITS) - 1)) + 1).sum())
+        if (inner.size != m - 1 or (inner.size and int(inner.max()) >= m)
+                or np.unique(inner).size != inner.size or held != n):
+            from icemelt import runtime
+
+            info = runtime.current()
+            arch = info.arch if info is not None else "?"
+            raise runtime.BackendUnavailable(
+                f"the path tracer's BVH build gave an inconsistent tree on the {arch} backend "
+                f"({m} nodes, {held} of {n} triangles in leaves); render on the cpu or cuda "
+                "backend")
 
     def _widen(self) -> None:
         """The 8-wide tree the walks use (:mod:`.bvh_wide`), from the binary one."""
