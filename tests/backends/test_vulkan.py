@@ -10,21 +10,26 @@ import textwrap
 
 import pytest
 
-SCRIPT = textwrap.dedent("""
+#: Every script starts Taichi on the backend named by its argument, or reports that
+#: it cannot.
+PROLOGUE = textwrap.dedent("""
     import json, sys
     import numpy as np
     from icemelt import runtime
-    from icemelt.scene import scene_from_dict
-    from icemelt.solver import Simulation
-    from icemelt.geometry.voxelize import voxelize
-    from icemelt.geometry.primitives import primitive_mesh
-    from icemelt.scene.schema import Sphere
     arch = sys.argv[1]
     try:
         runtime.init(arch)
     except Exception as e:
         print(json.dumps({"unavailable": str(e)}))
         raise SystemExit(0)
+""")
+
+SCRIPT = PROLOGUE + textwrap.dedent("""
+    from icemelt.scene import scene_from_dict
+    from icemelt.solver import Simulation
+    from icemelt.geometry.voxelize import voxelize
+    from icemelt.geometry.primitives import primitive_mesh
+    from icemelt.scene.schema import Sphere
     sphere = voxelize(primitive_mesh(Sphere(type="sphere", radius=0.1)), 0.01, (-0.2, -0.2, -0.2))
     scene = {"domain": {"lo": [0, 0, 0], "hi": [0.16, 0.16, 0.3]}, "spacing": 0.02,
              "water_blocks": [{"lo": [0, 0, 0], "hi": [0.16, 0.16, 0.2]}],
@@ -43,18 +48,9 @@ SCRIPT = textwrap.dedent("""
 
 #: Every stage at once: water, warm air (eq. 4-6), conduction and melting, and a rigid
 #: ice cube resting on the water; a few steps.
-FULL_SCRIPT = textwrap.dedent("""
-    import json, sys
-    import numpy as np
-    from icemelt import runtime
+FULL_SCRIPT = PROLOGUE + textwrap.dedent("""
     from icemelt.scene import scene_from_dict
     from icemelt.solver import Simulation
-    arch = sys.argv[1]
-    try:
-        runtime.init(arch)
-    except Exception as e:
-        print(json.dumps({"unavailable": str(e)}))
-        raise SystemExit(0)
     scene = {"domain": {"lo": [0, 0, 0], "hi": [0.2, 0.2, 0.24]}, "spacing": 0.02,
              "water_blocks": [{"lo": [0, 0, 0], "hi": [0.2, 0.2, 0.08], "temperature": 20.0}],
              "objects": [{"kind": "ice", "temperature": 0.0,
@@ -122,17 +118,8 @@ def test_vulkan_full_step_matches_cpu(tmp_path):
 #: The path tracer's tree and walks through SPIR-V: a 1 280-triangle ice sphere on the
 #: reference scene's ground under its sun, closest hits against brute force, a small
 #: picture against the CPU's.
-TRACE_SCRIPT = textwrap.dedent("""
-    import json, sys
-    import numpy as np
+TRACE_SCRIPT = PROLOGUE + textwrap.dedent("""
     import trimesh
-    from icemelt import runtime
-    arch = sys.argv[1]
-    try:
-        runtime.init(arch)
-    except Exception as e:
-        print(json.dumps({"unavailable": str(e)}))
-        raise SystemExit(0)
     from icemelt.render.pathtracer import PathTracer, reference as ref
     from icemelt.scene.render_schema import Render
     ball = trimesh.creation.icosphere(3, radius=0.5)
