@@ -14,7 +14,7 @@ Build, every frame (:meth:`BVH.build`):
    parent in memory and the tree does not depend on thread timing;
 4. ``_gather`` (kernel) stores the triangles in leaf order;
 5. the host collapses the binary tree into the 8-wide one the walks use
-   (:mod:`.bvh_wide`, numpy, 3-23 ms for 11 500-82 000 triangles).
+   (:mod:`.bvh_wide`, numpy, 3-27 ms for 11 500-82 000 triangles).
 
 About 22 ms for 11 500 triangles and 37 ms for 20 000 on 2 CPU cores. Node records
 (both children's boxes in the parent) and triangle storage are described in
@@ -36,6 +36,7 @@ from typing import Dict, Optional, Tuple
 import numpy as np
 import taichi as ti
 
+from icemelt import runtime
 from icemelt.render.pathtracer.bvh_build import _gather, _prepare, _split_level
 from icemelt.render.pathtracer.bvh_wide import NODE_ROWS, WIDTH, collapse
 from icemelt.render.pathtracer.traversal import (  # noqa: F401  (re-exported)
@@ -261,10 +262,9 @@ class BVH:
         inner = refs[refs >= 0]
         leaves = ~refs[refs < 0]
         held = int(((leaves & ((1 << LEAF_BITS) - 1)) + 1).sum())
-        if (inner.size != m - 1 or (inner.size and int(inner.max()) >= m)
-                or np.unique(inner).size != inner.size or held != n):
-            from icemelt import runtime
-
+        parents = np.bincount(inner, minlength=m) if inner.size and inner.max() < m else None
+        if (parents is None and m > 1) or held != n or (
+                parents is not None and (parents[0] != 0 or np.any(parents[1:] != 1))):
             info = runtime.current()
             arch = info.arch if info is not None else "?"
             raise runtime.BackendUnavailable(

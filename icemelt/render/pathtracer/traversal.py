@@ -2,8 +2,9 @@
 ray-box tests, the closest hit by a stack walk of the 8-wide tree (nearest child
 first) and an any-hit walk for shadow rays.
 
-The walks use the wide nodes of :mod:`.bvh_wide` (``nodes`` (w, 7) rows of 8 f32
-lanes: lo x, hi x, lo y, hi y, lo z, hi z, ref bits), 8 boxes per visit. The binary
+The walks use the wide nodes of :mod:`.bvh_wide` (``nodes`` (w, 8) rows of 8 f32
+lanes: lo x, hi x, lo y, hi y, lo z, hi z, ref bits, the node's own box), 8 boxes
+per visit. The binary
 records the build makes (kept for checks and the collapse) are ``(m, 4)`` ivec4,
 one 64-byte record per internal node holding both children::
 
