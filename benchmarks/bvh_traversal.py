@@ -1,6 +1,6 @@
 """Rays per second of the path tracer's BVH walks on the 20 480-triangle icosphere.
 
-    python benchmarks/bvh_traversal.py [--rays 400000] [--threads 1] [--dump DIR]
+    python benchmarks/bvh_traversal.py [--rays 400000] [--threads 1] [--leaf-max 8] [--dump DIR]
 
 Three sets of rays against the unit icosphere, each traced by
 ``traversal.closest_hit`` and ``traversal.any_hit`` (the 8-wide walks) in one
@@ -57,6 +57,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=None, help="CPU threads (default: all)")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--dump", default=None, help="folder for the raw files of the C walk")
+    ap.add_argument("--leaf-max", type=int, default=8, help="most triangles in a leaf (1-8)")
     args = ap.parse_args(argv)
     info = runtime.init("cpu", threads=args.threads)
 
@@ -69,7 +70,7 @@ def main(argv=None) -> int:
     vec3 = ti.math.vec3
     mesh = trimesh.creation.icosphere(5, radius=1.0)
     corners = np.asarray(mesh.vertices, np.float32)[np.asarray(mesh.faces)]
-    bvh = BVH(capacity=len(corners))
+    bvh = BVH(capacity=len(corners), leaf_max=args.leaf_max)
     bvh.build(corners)
     n = (args.rays // CHUNK) * CHUNK
     rng = np.random.default_rng(1)
@@ -80,35 +81,36 @@ def main(argv=None) -> int:
     f32_t = ti.types.ndarray(dtype=ti.f32, ndim=1)
 
     @ti.kernel
-    def closest(nodes: wide_t, tri: tri_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
+    def closest(nodes: wide_t, blocks: wide_t, tri: tri_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
         for c in range(O.shape[0] // CHUNK):
             skey, snode = tv.walk_stack()
             for j in range(CHUNK):
                 r = c * CHUNK + j
-                i, t, _u, _v = tv.closest_hit(nodes, tri, m, O[r], D[r], tv.INF, skey, snode)
+                i, t, _u, _v = tv.closest_hit(nodes, blocks, tri, m, O[r], D[r], tv.INF, skey, snode)
                 out[r] = t if i >= 0 else -1.0
 
     @ti.kernel
-    def any_(nodes: wide_t, tri: tri_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
+    def any_(nodes: wide_t, blocks: wide_t, tri: tri_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
         for c in range(O.shape[0] // CHUNK):
             skey, snode = tv.walk_stack()
             for j in range(CHUNK):
                 r = c * CHUNK + j
-                out[r] = ti.cast(tv.any_hit(nodes, tri, m, O[r], D[r], tv.INF, skey, snode),
+                out[r] = ti.cast(tv.any_hit(nodes, blocks, tri, m, O[r], D[r], tv.INF, skey, snode),
                                  ti.f32)
 
     def best_of(kernel):
-        kernel(bvh.wide, bvh.tri, bvh.n, O, D, out)
+        kernel(bvh.wide, bvh.blocks, bvh.tri, bvh.n, O, D, out)
         ti.sync()
         times = []
         for _ in range(args.repeat):
             t0 = time.perf_counter()
-            kernel(bvh.wide, bvh.tri, bvh.n, O, D, out)
+            kernel(bvh.wide, bvh.blocks, bvh.tri, bvh.n, O, D, out)
             ti.sync()
             times.append(time.perf_counter() - t0)
         return min(times), out.to_numpy()
 
-    print(f"icosphere: {bvh.n} triangles, {bvh.n_nodes} binary nodes, {bvh.n_wide} wide nodes; "
+    print(f"icosphere: {bvh.n} triangles, {bvh.n_nodes} binary nodes, {bvh.n_wide} wide nodes, "
+          f"{bvh.n_blocks} leaves ({bvh.n / max(bvh.n_blocks, 1):.2f} triangles each); "
           f"{n} rays per set; {info.threads} CPU thread(s) on {info.arch}")
     bad = 0
     for kind in ("outside", "inside", "miss"):

@@ -178,7 +178,7 @@ def test_bvh_tree_is_consistent():
     np.testing.assert_allclose(lo[0].min(axis=0), corners.reshape(-1, 3).min(axis=0), atol=1e-6)
     np.testing.assert_allclose(hi[0].max(axis=0), corners.reshape(-1, 3).max(axis=0), atol=1e-6)
     assert stats.n_triangles == 500 and stats.total_ms > 0 and stats.n_nodes == m
-    assert 7 <= bvh.depth < 64  # log2(500 / 4) <= levels < traversal stack size
+    assert 6 <= bvh.depth < 64  # log2(500 / 8) <= levels < traversal stack size
 
 
 @pytest.mark.parametrize("which", ["soup", "sphere"])
@@ -197,16 +197,35 @@ def test_bvh_wide_tree_is_a_collapse_of_the_binary_one(which):
     counts = np.bincount(ref[inner], minlength=bvh.n_wide)
     assert counts[0] == 0 and np.all(counts[1:] == 1)
     assert np.all(ref[inner] > np.nonzero(inner)[0])
-    # The leaves are exactly the binary tree's, each once: every triangle is reachable.
-    np.testing.assert_array_equal(np.sort(ref[used & (ref < 0)]), np.sort(b["ref"][b["ref"] < 0]))
+    # The leaves are exactly the binary tree's, each once as one block: its triangles
+    # in the first lanes, the spare lanes repeating its first triangle; so every
+    # triangle is reachable, and the block rows are the triangle store's numbers.
+    leaf_lane = used & (ref < 0)
+    blocks = ~ref[leaf_lane]
+    np.testing.assert_array_equal(np.sort(blocks), np.arange(bvh.n_blocks))
+    bl = b["ref"] < 0
+    first, count = b["first"][bl], b["count"][bl]
+    assert len(first) == bvh.n_blocks
+    lanes = w["block_tri"][np.searchsorted(np.sort(first), first)]
+    expect = first[:, None] + np.where(np.arange(8) < count[:, None], np.arange(8), 0)
+    np.testing.assert_array_equal(lanes, expect)
+    tri = bvh.tri.to_numpy()[:bvh.n]
+    np.testing.assert_array_equal(w["block_rows"], tri[w["block_tri"]].transpose(0, 2, 3, 1)
+                                  .reshape(-1, 9, 8))
+    # A leaf lane's box holds its block's corners.
+    for k, j in zip(*np.nonzero(leaf_lane)):
+        t = tri[w["block_tri"][~ref[k, j]]]
+        pts = np.concatenate([t[:, 0], t[:, 0] + t[:, 1], t[:, 0] + t[:, 2]])
+        assert np.all(pts >= w["lo"][k, j] - 1e-6) and np.all(pts <= w["hi"][k, j] + 1e-6)
     # A lane's box holds every used box of the node it points at.
     for k, j in zip(*np.nonzero(inner)):
         r = ref[k, j]
         assert np.all(w["lo"][r][used[r]] >= w["lo"][k, j]) and np.all(w["hi"][r][used[r]] <= w["hi"][k, j])
-    # Wide: a third of the binary nodes or fewer, most lanes filled (measured: soup
-    # 84 of 288 nodes, 4.4 lanes; sphere 635 of 2927, 5.6 lanes), the root full.
-    assert bvh.n_wide <= bvh.n_nodes / 3
-    assert used.sum(axis=1).mean() >= 4.0 and used[0].all()
+    # Wide: at most half the binary nodes, over 3 lanes a node (no collapse: all of
+    # them, 2 lanes; measured: soup 36 of 129 nodes, 4.6 lanes; sphere 396 of 863,
+    # 3.2 lanes), the root full.
+    assert bvh.n_wide <= bvh.n_nodes / 2
+    assert used.sum(axis=1).mean() >= 3.0 and used[0].all()
     # The root's lanes together, and its own box (tested first by every walk), bound
     # every corner; each node's own box is the union of its lanes.
     for lo, hi in ((w["lo"][0][used[0]].min(axis=0), w["hi"][0][used[0]].max(axis=0)),

@@ -6,17 +6,18 @@ Build, every frame (:meth:`BVH.build`):
 2. top down, one ``_split_level`` launch per tree level (see
    :mod:`icemelt.render.pathtracer.bvh_build`): every range of triangles of the
    level is split where the surface area heuristic over 12 centroid bins per axis
-   is least, or becomes a leaf of at most ``leaf_max`` (default 4) triangles when
-   that is cheaper; the host reads one counter per level (how many ranges the next
+   is least, or becomes a leaf of at most ``leaf_max`` (default 8) triangles (one
+   8-lane block of the walks) unless its halves lie apart; the host reads one counter per level (how many ranges the next
    level has);
 3. the host renumbers the nodes depth first (``numpy``, a few vector operations per
    level: subtree sizes bottom up, then offsets top down), so child a follows its
    parent in memory and the tree does not depend on thread timing;
 4. ``_gather`` (kernel) stores the triangles in leaf order;
-5. the host collapses the binary tree into the 8-wide one the walks use
-   (:mod:`.bvh_wide`, numpy, 3-27 ms for 11 500-82 000 triangles).
+5. the host collapses the binary tree into the 8-wide one the walks use and packs
+   its leaf blocks (:mod:`.bvh_wide`, numpy).
 
-About 22 ms for 11 500 triangles and 37 ms for 20 000 on 2 CPU cores. Node records
+About 14 ms for 5 120 triangles, 40 ms for 20 480 and 98 ms for 81 920 on 2 CPU
+cores (icospheres; the collapse and leaf blocks 4, 12 and 28 ms of it). Node records
 (both children's boxes in the parent) and triangle storage are described in
 :mod:`icemelt.render.pathtracer.traversal`. Arrays are Taichi ndarrays that grow by
 half when a frame has more triangles than any before, so the kernels compile once
@@ -38,7 +39,7 @@ import taichi as ti
 
 from icemelt import runtime
 from icemelt.render.pathtracer.bvh_build import _gather, _prepare, _split_level
-from icemelt.render.pathtracer.bvh_wide import NODE_ROWS, WIDTH, collapse
+from icemelt.render.pathtracer.bvh_wide import BLOCK_ROWS, NODE_ROWS, WIDTH, collapse, leaf_blocks
 from icemelt.render.pathtracer.traversal import (  # noqa: F401  (re-exported)
     DEPTH_CAP, INF, LEAF_BITS, STACK_SIZE, _query_brute, _query_bvh, any_hit, closest_hit,
     intersect_triangle)
@@ -93,12 +94,13 @@ class BVH:
 
     Attributes after a build: ``n`` (triangles), ``n_nodes`` (internal nodes),
     ``depth`` (levels of internal nodes), ``nodes`` (binary records), ``wide`` and
-    ``n_wide`` (the 8-wide nodes the walks take), ``tri``, ``tri_nrm``, ``tri_mat``,
+    ``n_wide`` (the 8-wide nodes the walks take), ``blocks`` and ``n_blocks`` (their
+    leaves, 8 triangles side by side), ``tri``, ``tri_nrm``, ``tri_mat``,
     ``tri_id``; ndarrays may be longer than needed (capacity).
     ``leaf_max`` (1 to 8): most triangles in a leaf.
     """
 
-    def __init__(self, capacity: int = 1024, leaf_max: int = 4):
+    def __init__(self, capacity: int = 1024, leaf_max: int = 8):
         if not 1 <= int(leaf_max) <= 1 << LEAF_BITS:
             raise ValueError(f"leaf_max must be 1 to {1 << LEAF_BITS}, not {leaf_max}")
         self.leaf_max = int(leaf_max)
@@ -130,6 +132,8 @@ class BVH:
         # The wide tree the walks use (about one wide node per 4-5 triangles; grown
         # in _widen when a tree needs more).
         self.wide = ti.ndarray(ti.types.vector(WIDTH, ti.f32), (cap // 3 + 2, NODE_ROWS))
+        self.blocks = ti.ndarray(ti.types.vector(WIDTH, ti.f32), (cap // 2 + 2, BLOCK_ROWS))
+        self.n_blocks = 0
         self._host_nodes = np.zeros((0, 4, 4), np.int32)
 
     def build(self, corners: np.ndarray, normals: Optional[np.ndarray] = None,
@@ -275,25 +279,28 @@ class BVH:
     def _widen(self) -> None:
         """The 8-wide tree the walks use (:mod:`.bvh_wide`), from the binary one."""
         t = _records(self._host_nodes[:self.n_nodes])
-        nodes = collapse(t["lo"], t["hi"], t["ref"])
-        if len(nodes) > self.wide.shape[0]:
-            self.wide = ti.ndarray(ti.types.vector(WIDTH, ti.f32),
-                                   (int(len(nodes) * _GROWTH) + 1, NODE_ROWS))
-        w = np.zeros((self.wide.shape[0], NODE_ROWS, WIDTH), np.float32)
-        w[:len(nodes)] = nodes
-        self.wide.from_numpy(w)
+        nodes, first, count = collapse(t["lo"], t["hi"], t["ref"])
+        blocks = leaf_blocks(self.tri.to_numpy()[:self.n], first, count)
+        self.wide = _upload(self.wide, nodes)
+        self.blocks = _upload(self.blocks, blocks)
         self.n_wide = len(nodes)
+        self.n_blocks = len(blocks)
 
     def wide_tree(self) -> Dict[str, np.ndarray]:
         """The wide nodes as numpy arrays (for checks): ``lo``, ``hi`` (w, 8, 3) float32
         child boxes (inverted, lo > hi, in empty lanes), ``ref`` (w, 8) int32 child refs
         (wide node >= 0, leaf < 0 coded as in :meth:`tree`), ``used`` (w, 8) bool,
-        ``own_lo``, ``own_hi`` (w, 3) each node's own box."""
+        ``own_lo``, ``own_hi`` (w, 3) each node's own box; ``block_tri`` (b, 8) int32 the
+        sorted triangle of each lane of the leaf blocks (a leaf ref ``r`` is block
+        ``~r``), ``block_rows`` (b, 9, 8) float32 their corner-0 and edge rows."""
         raw = self.wide.to_numpy()[:self.n_wide]
         lo = np.ascontiguousarray(raw[:, 0:6:2].transpose(0, 2, 1))
         hi = np.ascontiguousarray(raw[:, 1:6:2].transpose(0, 2, 1))
+        blk = self.blocks.to_numpy()[:self.n_blocks]
         return {"lo": lo, "hi": hi, "ref": np.ascontiguousarray(raw[:, 6]).view(np.int32),
-                "used": np.all(lo <= hi, axis=2), "own_lo": raw[:, 7, :3], "own_hi": raw[:, 7, 3:6]}
+                "used": np.all(lo <= hi, axis=2), "own_lo": raw[:, 7, :3], "own_hi": raw[:, 7, 3:6],
+                "block_tri": np.ascontiguousarray(blk[:, 9]).view(np.int32),
+                "block_rows": blk[:, :9]}
 
     def tree(self) -> Dict[str, np.ndarray]:
         """The node records as numpy arrays (for checks): ``lo``, ``hi`` (m, 2, 3)
@@ -313,7 +320,8 @@ class BVH:
         if brute:
             _query_brute(self.tri, self.tri_id, self.n, o, d, t_max, hid, ht, hany)
         else:
-            _query_bvh(self.wide, self.tri, self.tri_id, self.n, o, d, t_max, hid, ht, hany)
+            _query_bvh(self.wide, self.blocks, self.tri, self.tri_id, self.n, o, d, t_max, hid,
+                       ht, hany)
         t = ht.to_numpy().astype(np.float64)
         t[t >= INF] = np.inf
         return hid.to_numpy(), t, hany.to_numpy().astype(bool)
@@ -334,6 +342,18 @@ class BVH:
         """(m,) bool: whether each ray meets a triangle at t in (0, t_max), by the
         any-hit walk of shadow rays (``brute``: by testing every triangle)."""
         return self._query(origins, dirs, t_max, brute)[2]
+
+
+def _upload(arr, rows: np.ndarray):
+    """``rows`` (k, r, 8) into the vec8 ndarray ``arr`` (grown by half when too short);
+    returns the array that holds them."""
+    if len(rows) > arr.shape[0]:
+        arr = ti.ndarray(ti.types.vector(WIDTH, ti.f32), (int(len(rows) * _GROWTH) + 1,
+                                                          rows.shape[1]))
+    full = np.zeros((arr.shape[0],) + rows.shape[1:], np.float32)
+    full[:len(rows)] = rows
+    arr.from_numpy(full)
+    return arr
 
 
 def _records(raw: np.ndarray) -> Dict[str, np.ndarray]:

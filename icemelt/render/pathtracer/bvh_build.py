@@ -7,13 +7,16 @@ A *task* is a range ``start .. start + count - 1`` of the triangle permutation
 1. takes the box of its triangles and the box of their centroids (box centres);
 2. bins the centroids into ``N_BINS`` slabs along each axis and sweeps the bins
    for the split of least surface area heuristic cost
-   ``C_TRAV A + nl Al + nr Ar`` (Wald 2007, "On fast construction of SAH-based
+   ``nl Al + nr Ar`` (Wald 2007, "On fast construction of SAH-based
    bounding volume hierarchies");
-3. becomes a leaf when it has at most ``leaf_max`` triangles and the leaf cost
-   ``count A`` is not above the best split's, else a new internal node whose two
-   halves (``idx`` partitioned in place) are tasks of the next level. When no bin
-   boundary separates the centroids, or the branch is ``DEPTH_CAP`` deep, the range
-   is halved by position instead (which bounds the depth);
+3. becomes a leaf when it has at most ``leaf_max`` triangles (default 8, one leaf
+   block of the walks, tested 8 lanes at once, so a leaf costs the same whatever
+   its count), unless the best split's halves have boxes whose areas sum to less
+   than 1 / LEAF_SPLIT_GAIN of its own (triangles in separate places); else a new
+   internal node whose two halves (``idx`` partitioned in place) are tasks of the
+   next level. When no bin boundary separates the centroids, or the branch is
+   ``DEPTH_CAP`` deep, the range is halved by position instead (which bounds the
+   depth);
 4. writes its box and its ref (leaf or node) into its slot of the parent record.
 
 Node numbers come from an atomic counter, so they depend on thread timing; the
@@ -28,8 +31,13 @@ from icemelt.render.pathtracer.traversal import DEPTH_CAP, INF, leaf_ref
 vec3 = ti.math.vec3
 ivec4 = ti.math.ivec4
 N_BINS = 12
+#: A range of at most leaf_max triangles is split in two leaves only where the
+#: halves' areas sum to less than 1 / LEAF_SPLIT_GAIN of its own. Measured on a
+#: 20 480-triangle sphere (benchmarks/bvh_traversal.py): 1.5 keeps 5.9 triangles a
+#: leaf and walks 1.6x faster than the linear leaf cost (count x area, 1.7 a leaf);
+#: 1.0 splits to 4.2 a leaf and walks 12 % slower.
+LEAF_SPLIT_GAIN = 1.5
 #: Cost of visiting a node (two box tests) relative to one triangle test.
-C_TRAV = 1.0
 
 
 @ti.kernel
@@ -93,6 +101,7 @@ def _split_level(tasks: ti.types.ndarray(dtype=ivec4, ndim=1), n_tasks: ti.i32, 
             clo = ti.min(clo, cen[j])
             chi = ti.max(chi, cen[j])
         best_cost = INF
+        best_areas = INF  # Al + Ar of the best split
         best_axis = -1
         best_bin = 0
         if c > 1 and level < DEPTH_CAP:
@@ -140,15 +149,19 @@ def _split_level(tasks: ti.types.ndarray(dtype=ivec4, ndim=1), n_tasks: ti.i32, 
                         lh = ti.max(lh, ti.Vector([bhx[k - 1], bhy[k - 1], bhz[k - 1]]))
                         lc += cnt[k - 1]
                         if lc > 0 and r_cnt[k] > 0:
-                            cost = lc * _half_area(ll, lh) + r_cnt[k] * r_area[k]
+                            a_l = _half_area(ll, lh)
+                            cost = lc * a_l + r_cnt[k] * r_area[k]
                             if cost < best_cost:
                                 best_cost = cost
+                                best_areas = a_l + r_area[k]
                                 best_axis = axis
                                 best_bin = k
         area = _half_area(lo, hi)
         leaf = c <= 1
         if parent >= 0 and c <= leaf_max:
-            leaf = best_axis < 0 or c * area <= C_TRAV * area + best_cost
+            # A leaf is one 8-wide block test whatever its count, two leaves are two:
+            # split only where the halves' boxes are smaller than the whole.
+            leaf = best_axis < 0 or area <= LEAF_SPLIT_GAIN * best_areas
         ref = 0
         if leaf:
             ref = leaf_ref(s, c)

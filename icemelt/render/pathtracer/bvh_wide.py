@@ -6,8 +6,9 @@ rid of packets"; Dammertz et al. 2008, "Shallow bounding volume hierarchies"): e
 node holds up to 8 children, and one visit tests all 8 boxes at once in 8-wide
 vector arithmetic (the box rows below are laid out so the compiler loads each as
 one vector). Leaves stay those of the binary tree (up to ``leaf_max`` sorted
-triangles, tested one by one). The collapse is greedy: a wide node starts with its
-binary node's two children and repeatedly opens the internal child of largest
+triangles), each stored as one *block*: its triangles side by side in 8 lanes, so
+one leaf visit tests all of them at once in 8-wide vector arithmetic as well. The
+collapse is greedy: a wide node starts with its binary node's two children and repeatedly opens the internal child of largest
 surface area until it has 8 children or only leaves (an SAH-optimal collapse,
 Ylitie et al. 2017, would pack the small subtrees near the leaves better). The
 wide nodes of a level are expanded together (numpy, a few operations per round, 6
@@ -20,15 +21,18 @@ Layout: ``nodes[w]`` is 8 rows of 8 ``f32`` lanes, one lane per child::
 where the last row holds the node's own box (lo x, y, z, hi x, y, z, 0, 0; the
 union of its lanes), which the walks test once for the root before anything else.
 
-A ref >= 0 is a wide node (0 the root); a ref < 0 a leaf, coded as in the binary
-tree (``~ref = 8 * first + count - 1``, see :mod:`.traversal`). An empty lane has an
-inverted box (lo 1 > hi -1 on every axis): no ray enters it, and its slab
-distances stay finite for any ray.
+A ref >= 0 is a wide node (0 the root); a ref < 0 a leaf, ``~ref`` its block (see
+:func:`leaf_blocks` for the block rows). An empty lane has an inverted box (lo 1 >
+hi -1 on every axis): no ray enters it, and its slab distances stay finite for any
+ray.
 """
 import numpy as np
 
+from icemelt.render.pathtracer.traversal import LEAF_BITS
+
 WIDTH = 8
 NODE_ROWS = 8
+BLOCK_ROWS = 10
 EXPAND_ROUNDS = WIDTH - 2
 
 
@@ -37,8 +41,10 @@ def _half_area(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2] + e[..., 2] * e[..., 0]
 
 
-def collapse(lo: np.ndarray, hi: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """The wide nodes, (w, 8, 8) float32, of a binary tree.
+def collapse(lo: np.ndarray, hi: np.ndarray, ref: np.ndarray):
+    """The wide nodes of a binary tree and their leaves: (nodes (w, 8, 8) float32,
+    first (b,), count (b,)); leaf block k holds sorted triangles first[k] ..
+    first[k] + count[k] - 1, blocks in triangle order.
 
     lo, hi: (m, 2, 3) child boxes of each binary node; ref: (m, 2) child refs
     (>= 0 node, < 0 leaf), as :meth:`BVH.tree` gives them.
@@ -85,6 +91,29 @@ def collapse(lo: np.ndarray, hi: np.ndarray, ref: np.ndarray) -> np.ndarray:
         nodes[:, 2 * axis + 1] = np.where(valid, hi_f[q, axis], -1.0)
         nodes[:, 7, axis] = np.where(valid, lo_f[q, axis], np.inf).min(axis=1)
         nodes[:, 7, 3 + axis] = np.where(valid, hi_f[q, axis], -np.inf).max(axis=1)
-    child = np.where(rf[q] >= 0, wide_of[np.maximum(rf[q], 0)], rf[q])
+    r = rf[q]
+    leaf = valid & (r < 0)
+    first = np.unique(~r[leaf] >> LEAF_BITS)  # a leaf's first triangle names it
+    count = np.zeros(first.size, np.int64)
+    code = ~r[leaf]
+    count[np.searchsorted(first, code >> LEAF_BITS)] = (code & ((1 << LEAF_BITS) - 1)) + 1
+    block = np.searchsorted(first, np.where(r < 0, ~r, 0) >> LEAF_BITS)
+    child = np.where(r >= 0, wide_of[np.maximum(r, 0)], ~block)
     nodes[:, 6] = np.where(valid, child, 0).astype(np.int32).view(np.float32)
-    return nodes
+    return nodes, first, count
+
+
+def leaf_blocks(tri: np.ndarray, first: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """The leaf blocks the walks test, (b, 10, 8) float32, one lane per triangle.
+
+    tri: (n, 3, 3) sorted triangle store (corner 0, edge 1, edge 2). Rows 3 r + a
+    hold component a of vector r of the leaf's triangles; row 9 their sorted index
+    (i32 bits). A leaf of fewer than 8 triangles repeats its first one in the
+    spare lanes (the same hit, never a wrong one).
+    """
+    lane = np.arange(WIDTH)
+    idx = first[:, None] + np.where(lane < count[:, None], lane, 0)
+    out = np.empty((first.size, BLOCK_ROWS, WIDTH), np.float32)
+    out[:, :9] = tri[idx].transpose(0, 2, 3, 1).reshape(-1, 9, WIDTH)
+    out[:, 9] = idx.astype(np.int32).view(np.float32)
+    return out

@@ -69,6 +69,7 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
            normal_acc: ti.types.ndarray(dtype=vec3, ndim=2),
            clamped: ti.types.ndarray(dtype=ti.f32, ndim=1),
            nodes: ti.types.ndarray(dtype=ti.types.vector(8, ti.f32), ndim=2),
+           blocks: ti.types.ndarray(dtype=ti.types.vector(8, ti.f32), ndim=2),
            tri: ti.types.ndarray(dtype=vec3, ndim=2),
            tri_nrm: ti.types.ndarray(dtype=vec3, ndim=2),
            tri_mat: ti.types.ndarray(dtype=ti.i32, ndim=1), n_tri: ti.i32,
@@ -109,7 +110,7 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
             aov_open = 1  # first-hit albedo and normal not written yet
             depth = 0
             while depth < max_depth:
-                mat, t, ng, ns = _hit_scene(nodes, tri, tri_nrm, tri_mat, n_tri,
+                mat, t, ng, ns = _hit_scene(nodes, blocks, tri, tri_nrm, tri_mat, n_tri,
                                             ground_on, ground_z, o, d, INF, skey, snode)
                 if mat < 0:
                     sky_l = sky_radiance(sky, d, sky_rot)
@@ -182,7 +183,7 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
                         if wl.dot(ngf) > 0.0:
                             f_cos, pdf_b = opaque_eval(kd, ks, rough, nsf, wo, wl)
                             if f_cos.max() > 0.0:
-                                tr, through = _shadow(nodes, tri, tri_nrm, tri_mat, n_tri,
+                                tr, through = _shadow(nodes, blocks, tri, tri_nrm, tri_mat, n_tri,
                                                       ground_on, ground_z, mats, o, wl, m_top,
                                                       eps, transparent_shadows, skey, snode)
                                 w = 1.0 if through != 0 else power_heuristic(sun_pdf, pdf_b)
@@ -309,8 +310,8 @@ class PathTracer:
         left = int(spp)
         while left > 0:
             n = min(per_launch, left)
-            _trace(self._accum, self._albedo, self._normal, self._clamped, b.wide, b.tri,
-                   b.tri_nrm, b.tri_mat, b.n,
+            _trace(self._accum, self._albedo, self._normal, self._clamped, b.wide, b.blocks,
+                   b.tri, b.tri_nrm, b.tri_mat, b.n,
                    self._mats, self._sky, math.radians(s.sky.rotation), eye, basis, film,
                    self._sun, self._sun_radiance, self._ground, int(s.max_depth),
                    self.samples, n, int(s.seed), float(self.eps),

@@ -4,20 +4,23 @@ first) and an any-hit walk for shadow rays.
 
 The walks use the wide nodes of :mod:`.bvh_wide` (``nodes`` (w, 8) rows of 8 f32
 lanes: lo x, hi x, lo y, hi y, lo z, hi z, ref bits, the node's own box), 8 boxes
-per visit. The binary
-records the build makes (kept for checks and the collapse) are ``(m, 4)`` ivec4,
-one 64-byte record per internal node holding both children::
+per visit, and its leaf blocks (``blocks`` (b, 10) rows of 8 f32 lanes: corner 0,
+edge 1, edge 2 by component, then the sorted triangle index bits), 8 triangles per
+leaf. The binary records the build makes (kept for checks and the collapse) are
+``(m, 4)`` ivec4, one 64-byte record per internal node holding both children::
 
     nodes[k, 0] = (lo of child a, ref a)     nodes[k, 2] = (lo of child b, ref b)
     nodes[k, 1] = (hi of child a, 0)         nodes[k, 3] = (hi of child b, 0)
 
 Box corners are f32 stored as their bits (``ti.bit_cast``). In both trees a ref >= 0
-is the index of an internal node; a ref < 0 is a leaf, ``~ref = 8 * first +
-(count - 1)``: sorted triangles ``first .. first + count - 1`` (at most 8). Node 0
-is the root; binary nodes are in depth-first order, child a right after its parent.
+is the index of an internal node; a binary ref < 0 is a leaf, ``~ref = 8 * first +
+(count - 1)``: sorted triangles ``first .. first + count - 1`` (at most 8); a wide
+ref < 0 is the leaf's block, ``~ref``. Node 0 is the root; binary nodes are in
+depth-first order, child a right after its parent.
 
 Triangle storage (sorted by leaf): ``tri`` (n, 3) vec3 -- corner 0 and the edges
-corner 1 - corner 0, corner 2 - corner 0 (m), what the Moeller-Trumbore test needs.
+corner 1 - corner 0, corner 2 - corner 0 (m), what the Moeller-Trumbore test needs
+(the blocks hold the same numbers side by side; ``tri`` gives a hit's exact t, u, v).
 The brute-force query is the reference the tests compare the tree against.
 """
 import taichi as ti
@@ -97,19 +100,59 @@ def _min8(v):
 
 
 @ti.func
-def _leaf(tri: ti.template(), ref: ti.i32, o, d, best: ti.i32, best_t: ti.f32, bu: ti.f32,
-          bv: ti.f32):
-    """Test the triangles of leaf ``ref`` (< 0) one by one; keeps the nearest hit.
+def _surface(tri: ti.template(), i: ti.i32, o, d):
+    """(t, u, v) of ray o + t d on the plane of sorted triangle ``i``, no bounds tested
+    (u, v clamped to the triangle's range): the exact values of a hit the 8-wide
+    test found."""
+    e1 = tri[i, 1]
+    e2 = tri[i, 2]
+    p = d.cross(e2)
+    det = e1.dot(p)
+    inv = 1.0 / (det if ti.abs(det) > 1e-30 else 1e-30)
+    s = o - tri[i, 0]
+    q = s.cross(e1)
+    u = ti.min(ti.max(s.dot(p) * inv, 0.0), 1.0)
+    v = ti.min(ti.max(d.dot(q) * inv, 0.0), 1.0 - u)
+    return e2.dot(q) * inv, u, v
 
-    (Tried and slower: a 4-wide test of a leaf's triangles as rows of 4 lanes -- the
-    compiler groups the arithmetic along x, y, z instead of along the lanes -- and a
-    test without early exits, choosing the hit by selects.)"""
-    v = ~ref
-    first = v >> LEAF_BITS
-    for i in range(first, first + (v & ((1 << LEAF_BITS) - 1)) + 1):
-        t, u, w = intersect_triangle(tri, i, o, d, best_t)
-        if t < best_t:
-            best, best_t, bu, bv = i, t, u, w
+
+@ti.func
+def _leaf(blocks: ti.template(), tri: ti.template(), b: ti.i32, o, d, best: ti.i32,
+          best_t: ti.f32, bu: ti.f32, bv: ti.f32, lane0: ti.i32):
+    """Test the (up to 8) triangles of leaf block ``b`` at once, Moeller-Trumbore in
+    8-wide vector arithmetic; keeps the nearest hit.
+
+    As in the walk, each lane's hit is an integer key (distance bits, lane in the low
+    3 bits) and one minimum over the lanes picks the nearest: written this way the
+    compiler keeps the 8 tests in vector registers (about 18 ns for 8 triangles
+    against 67 ns for 8 scalar tests with early exits). The hit's t, u, v are then
+    taken again exactly from the triangle store."""
+    v0x, v0y, v0z = blocks[b, 0], blocks[b, 1], blocks[b, 2]
+    e1x, e1y, e1z = blocks[b, 3], blocks[b, 4], blocks[b, 5]
+    e2x, e2y, e2z = blocks[b, 6], blocks[b, 7], blocks[b, 8]
+    key = ti.Vector([0] * 8, dt=ti.i32)
+    for j in ti.static(range(8)):
+        px = d.y * e2z[j] - d.z * e2y[j]
+        py = d.z * e2x[j] - d.x * e2z[j]
+        pz = d.x * e2y[j] - d.y * e2x[j]
+        det = e1x[j] * px + e1y[j] * py + e1z[j] * pz
+        live = ti.abs(det) > 1e-30
+        inv = 1.0 / (det if live else 1.0)
+        sx = o.x - v0x[j]
+        sy = o.y - v0y[j]
+        sz = o.z - v0z[j]
+        u = (sx * px + sy * py + sz * pz) * inv
+        qx = sy * e1z[j] - sz * e1y[j]
+        qy = sz * e1x[j] - sx * e1z[j]
+        qz = sx * e1y[j] - sy * e1x[j]
+        v = (d.x * qx + d.y * qy + d.z * qz) * inv
+        t = (e2x[j] * qx + e2y[j] * qy + e2z[j] * qz) * inv
+        ok = live & (u >= 0.0) & (v >= 0.0) & (u + v <= 1.0) & (t > 0.0) & (t < best_t)
+        key[j] = ((ti.bit_cast(t, ti.i32) & ~7) | (lane0 + j)) if ok else KEY_INF
+    near = _min8(key)
+    if near != KEY_INF:
+        best = ti.bit_cast(blocks[b, 9][near & 7], ti.i32)
+        best_t, bu, bv = _surface(tri, best, o, d)
     return best, best_t, bu, bv
 
 
@@ -123,7 +166,8 @@ def walk_stack():
 
 
 @ti.func
-def _walk(nodes: ti.template(), tri: ti.template(), o, d, t_max: ti.f32,
+def _walk(nodes: ti.template(), blocks: ti.template(), tri: ti.template(), o, d,
+          t_max: ti.f32,
           skey: ti.template(), snode: ti.template(), shadow: ti.template()):
     """The walk of the 8-wide tree shared by :func:`closest_hit` and :func:`any_hit`.
 
@@ -155,6 +199,10 @@ def _walk(nodes: ti.template(), tri: ti.template(), o, d, t_max: ti.f32,
     going = 1
     # The root's own box first: most rays of a frame miss the objects altogether.
     own = nodes[0, 7]
+    # Lane numbers of the keys as lane0 + j, lane0 = 0 read from the tree (lanes 6, 7
+    # of the own-box row): with literal j the compiler folds `| 0` and `(x & ~7) | 7`
+    # and rebuilds the key vector by shuffles, about 12 more instructions a visit.
+    lane0 = ti.bit_cast(own[6], ti.i32)
     t0 = (ti.Vector([own[0], own[1], own[2]]) * inv - oi)
     t1 = (ti.Vector([own[3], own[4], own[5]]) * inv - oi)
     t_in = _max(_max(_max(_min(t0.x, t1.x), _min(t0.y, t1.y)), _min(t0.z, t1.z)), 0.0)
@@ -175,7 +223,7 @@ def _walk(nodes: ti.template(), tri: ti.template(), o, d, t_max: ti.f32,
                             _max(lz[j] * inv.z - oi.z, 0.0))
                 t_out = _min(_min(hx[j] * inv.x - oi.x, hy[j] * inv.y - oi.y),
                              _min(hz[j] * inv.z - oi.z, best_t))
-                key[j] = ((ti.bit_cast(t_in, ti.i32) & ~7) | j) if t_in <= t_out else KEY_INF
+                key[j] = ((ti.bit_cast(t_in, ti.i32) & ~7) | (lane0 + j)) if t_in <= t_out else KEY_INF
             near = _min8(key)
             if near != KEY_INF:
                 hits = 0
@@ -189,7 +237,7 @@ def _walk(nodes: ti.template(), tri: ti.template(), o, d, t_max: ti.f32,
                 k = ti.bit_cast(nodes[k, 6][near & 7], ti.i32)
                 continue
         else:
-            best, best_t, bu, bv = _leaf(tri, k, o, d, best, best_t, bu, bv)
+            best, best_t, bu, bv = _leaf(blocks, tri, ~k, o, d, best, best_t, bu, bv, lane0)
             if ti.static(shadow):
                 if best >= 0:
                     sp = 0
@@ -216,7 +264,8 @@ def _walk(nodes: ti.template(), tri: ti.template(), o, d, t_max: ti.f32,
 
 
 @ti.func
-def closest_hit(nodes: ti.template(), tri: ti.template(), n: ti.i32, o, d, t_max: ti.f32,
+def closest_hit(nodes: ti.template(), blocks: ti.template(), tri: ti.template(), n: ti.i32,
+                o, d, t_max: ti.f32,
                 skey: ti.template(), snode: ti.template()):
     """Closest triangle along o + t d, t in (0, t_max); skey, snode from :func:`walk_stack`.
 
@@ -228,18 +277,19 @@ def closest_hit(nodes: ti.template(), tri: ti.template(), n: ti.i32, o, d, t_max
     bu = 0.0
     bv = 0.0
     if n > 0:
-        best, best_t, bu, bv = _walk(nodes, tri, o, d, t_max, skey, snode, False)
+        best, best_t, bu, bv = _walk(nodes, blocks, tri, o, d, t_max, skey, snode, False)
     return best, best_t, bu, bv
 
 
 @ti.func
-def any_hit(nodes: ti.template(), tri: ti.template(), n: ti.i32, o, d, t_max: ti.f32,
+def any_hit(nodes: ti.template(), blocks: ti.template(), tri: ti.template(), n: ti.i32,
+            o, d, t_max: ti.f32,
             skey: ti.template(), snode: ti.template()) -> ti.i32:
     """1 if some triangle lies along o + t d with t in (0, t_max), else 0; the walk
     stops at the first one found (shadow rays)."""
     hit = 0
     if n > 0:
-        best, _t, _u, _v = _walk(nodes, tri, o, d, t_max, skey, snode, True)
+        best, _t, _u, _v = _walk(nodes, blocks, tri, o, d, t_max, skey, snode, True)
         hit = 1 if best >= 0 else 0
     return hit
 
@@ -249,6 +299,7 @@ def any_hit(nodes: ti.template(), tri: ti.template(), n: ti.i32, o, d, t_max: ti
 
 @ti.kernel
 def _query_bvh(nodes: ti.types.ndarray(dtype=vec8, ndim=2),
+               blocks: ti.types.ndarray(dtype=vec8, ndim=2),
                tri: ti.types.ndarray(dtype=vec3, ndim=2),
                tri_id: ti.types.ndarray(dtype=ti.i32, ndim=1), n: ti.i32,
                origins: ti.types.ndarray(dtype=vec3, ndim=1),
@@ -258,10 +309,11 @@ def _query_bvh(nodes: ti.types.ndarray(dtype=vec8, ndim=2),
                hit_any: ti.types.ndarray(dtype=ti.i32, ndim=1)):
     for r in range(origins.shape[0]):
         skey, snode = walk_stack()
-        i, t, _u, _v = closest_hit(nodes, tri, n, origins[r], dirs[r], t_max, skey, snode)
+        i, t, _u, _v = closest_hit(nodes, blocks, tri, n, origins[r], dirs[r], t_max, skey,
+                                   snode)
         hit_id[r] = tri_id[i] if i >= 0 else -1
         hit_t[r] = t if i >= 0 else INF
-        hit_any[r] = any_hit(nodes, tri, n, origins[r], dirs[r], t_max, skey, snode)
+        hit_any[r] = any_hit(nodes, blocks, tri, n, origins[r], dirs[r], t_max, skey, snode)
 
 
 @ti.kernel
