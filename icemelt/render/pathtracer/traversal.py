@@ -226,14 +226,13 @@ def _walk(nodes: ti.template(), blocks: ti.template(), tri: ti.template(), o, d,
                 key[j] = ((ti.bit_cast(t_in, ti.i32) & ~7) | (lane0 + j)) if t_in <= t_out else KEY_INF
             near = _min8(key)
             if near != KEY_INF:
-                hits = 0
-                for j in ti.static(range(8)):
-                    hits += 1 if key[j] != KEY_INF else 0
                 # Written always, kept when another child was hit (no branch to mispredict).
+                rest = ti.Vector([0] * 8, dt=ti.i32)
                 for j in ti.static(range(8)):
-                    skey[sp, j] = KEY_INF if key[j] == near else key[j]
+                    rest[j] = KEY_INF if key[j] == near else key[j]
+                    skey[sp, j] = rest[j]
                 snode[sp] = k
-                sp = _min(sp + (1 if hits > 1 else 0), STACK_SIZE - 1)
+                sp = _min(sp + (1 if _min8(rest) != KEY_INF else 0), STACK_SIZE - 1)
                 k = ti.bit_cast(nodes[k, 6][near & 7], ti.i32)
                 continue
         else:
@@ -250,14 +249,12 @@ def _walk(nodes: ti.template(), blocks: ti.template(), tri: ti.template(), o, d,
                 rest[j] = skey[sp, j]
             near = _min8(rest)
             if (near & ~7) <= limit:
-                left = 0
+                left = ti.Vector([0] * 8, dt=ti.i32)
                 for j in ti.static(range(8)):
-                    r = KEY_INF if rest[j] == near else rest[j]
-                    skey[sp, j] = r
-                    left += 1 if (r & ~7) <= limit else 0
+                    left[j] = KEY_INF if rest[j] == near else rest[j]
+                    skey[sp, j] = left[j]
                 k = ti.bit_cast(nodes[snode[sp], 6][near & 7], ti.i32)
-                if left > 0:
-                    sp += 1
+                sp += 1 if (_min8(left) & ~7) <= limit else 0
                 going = 1
                 break
     return best, best_t, bu, bv
