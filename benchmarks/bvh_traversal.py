@@ -76,35 +76,34 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(1)
     O, D, out = ti.ndarray(vec3, n), ti.ndarray(vec3, n), ti.ndarray(ti.f32, n)
     wide_t = ti.types.ndarray(dtype=ti.types.vector(8, ti.f32), ndim=2)
-    tri_t = ti.types.ndarray(dtype=vec3, ndim=2)
     rays_t = ti.types.ndarray(dtype=vec3, ndim=1)
     f32_t = ti.types.ndarray(dtype=ti.f32, ndim=1)
 
     @ti.kernel
-    def closest(nodes: wide_t, blocks: wide_t, tri: tri_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
+    def closest(nodes: wide_t, blocks: wide_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
         for c in range(O.shape[0] // CHUNK):
             skey, snode = tv.walk_stack()
             for j in range(CHUNK):
                 r = c * CHUNK + j
-                i, t, _u, _v = tv.closest_hit(nodes, blocks, tri, m, O[r], D[r], tv.INF, skey, snode)
+                i, t, _u, _v = tv.closest_hit(nodes, blocks, m, O[r], D[r], tv.INF, skey, snode)
                 out[r] = t if i >= 0 else -1.0
 
     @ti.kernel
-    def any_(nodes: wide_t, blocks: wide_t, tri: tri_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
+    def any_(nodes: wide_t, blocks: wide_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
         for c in range(O.shape[0] // CHUNK):
             skey, snode = tv.walk_stack()
             for j in range(CHUNK):
                 r = c * CHUNK + j
-                out[r] = ti.cast(tv.any_hit(nodes, blocks, tri, m, O[r], D[r], tv.INF, skey, snode),
+                out[r] = ti.cast(tv.any_hit(nodes, blocks, m, O[r], D[r], tv.INF, skey, snode),
                                  ti.f32)
 
     def best_of(kernel):
-        kernel(bvh.wide, bvh.blocks, bvh.tri, bvh.n, O, D, out)
+        kernel(bvh.wide, bvh.blocks, bvh.n, O, D, out)
         ti.sync()
         times = []
         for _ in range(args.repeat):
             t0 = time.perf_counter()
-            kernel(bvh.wide, bvh.blocks, bvh.tri, bvh.n, O, D, out)
+            kernel(bvh.wide, bvh.blocks, bvh.n, O, D, out)
             ti.sync()
             times.append(time.perf_counter() - t0)
         return min(times), out.to_numpy()

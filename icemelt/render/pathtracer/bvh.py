@@ -320,8 +320,7 @@ class BVH:
         if brute:
             _query_brute(self.tri, self.tri_id, self.n, o, d, t_max, hid, ht, hany)
         else:
-            _query_bvh(self.wide, self.blocks, self.tri, self.tri_id, self.n, o, d, t_max, hid,
-                       ht, hany)
+            _query_bvh(self.wide, self.blocks, self.tri_id, self.n, o, d, t_max, hid, ht, hany)
         t = ht.to_numpy().astype(np.float64)
         t[t >= INF] = np.inf
         return hid.to_numpy(), t, hany.to_numpy().astype(bool)

@@ -19,7 +19,7 @@ def hit_scene(nodes: ti.template(), blocks: ti.template(), tri: ti.template(),
               ground_z: ti.f32, o, d, t_max: ti.f32, skey: ti.template(), snode: ti.template()):
     """Closest surface: (material, t, geometric normal, shading normal); material -1 on a
     miss. skey, snode: the walk stack (``traversal.walk_stack``)."""
-    i, t, u, v = closest_hit(nodes, blocks, tri, n_tri, o, d, t_max, skey, snode)
+    i, t, u, v = closest_hit(nodes, blocks, n_tri, o, d, t_max, skey, snode)
     mat = -1
     ng = ti.Vector([0.0, 0.0, 1.0])
     ns = ng
@@ -56,7 +56,7 @@ def shadow(nodes: ti.template(), blocks: ti.template(), tri: ti.template(),
         k = MAX_SHADOW_CROSSINGS + 1
         if ground_on != 0 and d.z != 0.0 and (ground_z - o.z) / d.z > 0.0:
             tr = ti.Vector([0.0, 0.0, 0.0])
-        elif any_hit(nodes, blocks, tri, n_tri, o, d, INF, skey, snode) != 0:
+        elif any_hit(nodes, blocks, n_tri, o, d, INF, skey, snode) != 0:
             tr = ti.Vector([0.0, 0.0, 0.0])
     while k <= MAX_SHADOW_CROSSINGS:
         mat, t, ng, _ns = hit_scene(nodes, blocks, tri, tri_nrm, tri_mat, n_tri, ground_on,

@@ -20,7 +20,8 @@ depth-first order, child a right after its parent.
 
 Triangle storage (sorted by leaf): ``tri`` (n, 3) vec3 -- corner 0 and the edges
 corner 1 - corner 0, corner 2 - corner 0 (m), what the Moeller-Trumbore test needs
-(the blocks hold the same numbers side by side; ``tri`` gives a hit's exact t, u, v).
+(the blocks hold the same numbers side by side for the walks; ``tri`` gives a hit's
+normal and serves the brute-force query).
 The brute-force query is the reference the tests compare the tree against.
 """
 import taichi as ti
@@ -100,37 +101,23 @@ def _min8(v):
 
 
 @ti.func
-def _surface(tri: ti.template(), i: ti.i32, o, d):
-    """(t, u, v) of ray o + t d on the plane of sorted triangle ``i``, no bounds tested
-    (u, v clamped to the triangle's range): the exact values of a hit the 8-wide
-    test found."""
-    e1 = tri[i, 1]
-    e2 = tri[i, 2]
-    p = d.cross(e2)
-    det = e1.dot(p)
-    inv = 1.0 / (det if ti.abs(det) > 1e-30 else 1e-30)
-    s = o - tri[i, 0]
-    q = s.cross(e1)
-    u = ti.min(ti.max(s.dot(p) * inv, 0.0), 1.0)
-    v = ti.min(ti.max(d.dot(q) * inv, 0.0), 1.0 - u)
-    return e2.dot(q) * inv, u, v
-
-
-@ti.func
-def _leaf(blocks: ti.template(), tri: ti.template(), b: ti.i32, o, d, best: ti.i32,
-          best_t: ti.f32, bu: ti.f32, bv: ti.f32, lane0: ti.i32):
+def _leaf(blocks: ti.template(), b: ti.i32, o, d, best: ti.i32, best_t: ti.f32, bu: ti.f32,
+          bv: ti.f32, lane0: ti.i32):
     """Test the (up to 8) triangles of leaf block ``b`` at once, Moeller-Trumbore in
     8-wide vector arithmetic; keeps the nearest hit.
 
     As in the walk, each lane's hit is an integer key (distance bits, lane in the low
     3 bits) and one minimum over the lanes picks the nearest: written this way the
     compiler keeps the 8 tests in vector registers (about 18 ns for 8 triangles
-    against 67 ns for 8 scalar tests with early exits). The hit's t, u, v are then
-    taken again exactly from the triangle store."""
+    against 67 ns for 8 scalar tests with early exits). The hit's t, u, v are read
+    from its lane."""
     v0x, v0y, v0z = blocks[b, 0], blocks[b, 1], blocks[b, 2]
     e1x, e1y, e1z = blocks[b, 3], blocks[b, 4], blocks[b, 5]
     e2x, e2y, e2z = blocks[b, 6], blocks[b, 7], blocks[b, 8]
     key = ti.Vector([0] * 8, dt=ti.i32)
+    tt = ti.Vector([0.0] * 8)
+    uu = ti.Vector([0.0] * 8)
+    vv = ti.Vector([0.0] * 8)
     for j in ti.static(range(8)):
         px = d.y * e2z[j] - d.z * e2y[j]
         py = d.z * e2x[j] - d.x * e2z[j]
@@ -149,10 +136,14 @@ def _leaf(blocks: ti.template(), tri: ti.template(), b: ti.i32, o, d, best: ti.i
         t = (e2x[j] * qx + e2y[j] * qy + e2z[j] * qz) * inv
         ok = live & (u >= 0.0) & (v >= 0.0) & (u + v <= 1.0) & (t > 0.0) & (t < best_t)
         key[j] = ((ti.bit_cast(t, ti.i32) & ~7) | (lane0 + j)) if ok else KEY_INF
+        tt[j] = t
+        uu[j] = u
+        vv[j] = v
     near = _min8(key)
     if near != KEY_INF:
-        best = ti.bit_cast(blocks[b, 9][near & 7], ti.i32)
-        best_t, bu, bv = _surface(tri, best, o, d)
+        lane = near & 7
+        best = ti.bit_cast(blocks[b, 9][lane], ti.i32)
+        best_t, bu, bv = tt[lane], uu[lane], vv[lane]
     return best, best_t, bu, bv
 
 
@@ -166,8 +157,7 @@ def walk_stack():
 
 
 @ti.func
-def _walk(nodes: ti.template(), blocks: ti.template(), tri: ti.template(), o, d,
-          t_max: ti.f32,
+def _walk(nodes: ti.template(), blocks: ti.template(), o, d, t_max: ti.f32,
           skey: ti.template(), snode: ti.template(), shadow: ti.template()):
     """The walk of the 8-wide tree shared by :func:`closest_hit` and :func:`any_hit`.
 
@@ -236,7 +226,7 @@ def _walk(nodes: ti.template(), blocks: ti.template(), tri: ti.template(), o, d,
                 k = ti.bit_cast(nodes[k, 6][near & 7], ti.i32)
                 continue
         else:
-            best, best_t, bu, bv = _leaf(blocks, tri, ~k, o, d, best, best_t, bu, bv, lane0)
+            best, best_t, bu, bv = _leaf(blocks, ~k, o, d, best, best_t, bu, bv, lane0)
             if ti.static(shadow):
                 if best >= 0:
                     sp = 0
@@ -261,8 +251,7 @@ def _walk(nodes: ti.template(), blocks: ti.template(), tri: ti.template(), o, d,
 
 
 @ti.func
-def closest_hit(nodes: ti.template(), blocks: ti.template(), tri: ti.template(), n: ti.i32,
-                o, d, t_max: ti.f32,
+def closest_hit(nodes: ti.template(), blocks: ti.template(), n: ti.i32, o, d, t_max: ti.f32,
                 skey: ti.template(), snode: ti.template()):
     """Closest triangle along o + t d, t in (0, t_max); skey, snode from :func:`walk_stack`.
 
@@ -274,19 +263,18 @@ def closest_hit(nodes: ti.template(), blocks: ti.template(), tri: ti.template(),
     bu = 0.0
     bv = 0.0
     if n > 0:
-        best, best_t, bu, bv = _walk(nodes, blocks, tri, o, d, t_max, skey, snode, False)
+        best, best_t, bu, bv = _walk(nodes, blocks, o, d, t_max, skey, snode, False)
     return best, best_t, bu, bv
 
 
 @ti.func
-def any_hit(nodes: ti.template(), blocks: ti.template(), tri: ti.template(), n: ti.i32,
-            o, d, t_max: ti.f32,
+def any_hit(nodes: ti.template(), blocks: ti.template(), n: ti.i32, o, d, t_max: ti.f32,
             skey: ti.template(), snode: ti.template()) -> ti.i32:
     """1 if some triangle lies along o + t d with t in (0, t_max), else 0; the walk
     stops at the first one found (shadow rays)."""
     hit = 0
     if n > 0:
-        best, _t, _u, _v = _walk(nodes, blocks, tri, o, d, t_max, skey, snode, True)
+        best, _t, _u, _v = _walk(nodes, blocks, o, d, t_max, skey, snode, True)
         hit = 1 if best >= 0 else 0
     return hit
 
@@ -297,7 +285,6 @@ def any_hit(nodes: ti.template(), blocks: ti.template(), tri: ti.template(), n: 
 @ti.kernel
 def _query_bvh(nodes: ti.types.ndarray(dtype=vec8, ndim=2),
                blocks: ti.types.ndarray(dtype=vec8, ndim=2),
-               tri: ti.types.ndarray(dtype=vec3, ndim=2),
                tri_id: ti.types.ndarray(dtype=ti.i32, ndim=1), n: ti.i32,
                origins: ti.types.ndarray(dtype=vec3, ndim=1),
                dirs: ti.types.ndarray(dtype=vec3, ndim=1), t_max: ti.f32,
@@ -306,11 +293,10 @@ def _query_bvh(nodes: ti.types.ndarray(dtype=vec8, ndim=2),
                hit_any: ti.types.ndarray(dtype=ti.i32, ndim=1)):
     for r in range(origins.shape[0]):
         skey, snode = walk_stack()
-        i, t, _u, _v = closest_hit(nodes, blocks, tri, n, origins[r], dirs[r], t_max, skey,
-                                   snode)
+        i, t, _u, _v = closest_hit(nodes, blocks, n, origins[r], dirs[r], t_max, skey, snode)
         hit_id[r] = tri_id[i] if i >= 0 else -1
         hit_t[r] = t if i >= 0 else INF
-        hit_any[r] = any_hit(nodes, blocks, tri, n, origins[r], dirs[r], t_max, skey, snode)
+        hit_any[r] = any_hit(nodes, blocks, n, origins[r], dirs[r], t_max, skey, snode)
 
 
 @ti.kernel
