@@ -149,11 +149,11 @@ def _leaf(blocks: ti.template(), b: ti.i32, o, d, best: ti.i32, best_t: ti.f32, 
 
 @ti.func
 def walk_stack():
-    """A stack (keys, nodes) for :func:`closest_hit` and :func:`any_hit`: make one per
-    thread and pass it to every walk (zeroing it per walk would cost a sixth of a
-    short walk)."""
+    """A stack (keys, entries) for :func:`closest_hit` and :func:`any_hit`: make one
+    per thread and pass it to every walk (zeroing it per walk would cost a sixth of a
+    short walk). An entry is a node's 8 child keys and (node, nearest key left)."""
     return (ti.Matrix([[0] * 8 for _ in ti.static(range(STACK_SIZE))], dt=ti.i32),
-            ti.Vector([0] * STACK_SIZE, dt=ti.i32))
+            ti.Matrix([[0] * 2 for _ in ti.static(range(STACK_SIZE))], dt=ti.i32))
 
 
 @ti.func
@@ -165,10 +165,11 @@ def _walk(nodes: ti.template(), blocks: ti.template(), o, d, t_max: ti.f32,
     child hit is a key: the bits of its entry distance (a float >= 0, so the bits
     order as integers) with the lane number in the low 3 bits, so one minimum over
     the 8 lanes gives the nearest child and its lane. The other children hit stay on
-    the stack as one entry (the node and its 8 keys, the lane taken set to KEY_INF);
-    a pop takes the nearest child left in the top entry, so children are visited
-    nearest first at every level without sorting, and an entry whose nearest child
-    lies beyond the closest hit so far is dropped whole. The stack holds at most one
+    the stack as one entry (its 8 keys, the lane taken set to KEY_INF, beside the
+    node and the nearest key left); a pop takes the nearest child left in the top
+    entry, so children are visited nearest first at every level without sorting, and
+    an entry whose nearest child lies beyond the closest hit so far is dropped whole
+    without reading its keys. The stack holds at most one
     entry per level of the tree. ``shadow``: stop at the first hit.
     """
     best = -1
@@ -221,8 +222,10 @@ def _walk(nodes: ti.template(), blocks: ti.template(), o, d, t_max: ti.f32,
                 for j in ti.static(range(8)):
                     rest[j] = KEY_INF if key[j] == near else key[j]
                     skey[sp, j] = rest[j]
-                snode[sp] = k
-                sp = _min(sp + (1 if _min8(rest) != KEY_INF else 0), STACK_SIZE - 1)
+                second = _min8(rest)
+                snode[sp, 0] = k
+                snode[sp, 1] = second
+                sp = _min(sp + (1 if second != KEY_INF else 0), STACK_SIZE - 1)
                 k = ti.bit_cast(nodes[k, 6][near & 7], ti.i32)
                 continue
         else:
@@ -234,17 +237,19 @@ def _walk(nodes: ti.template(), blocks: ti.template(), o, d, t_max: ti.f32,
         limit = ti.bit_cast(best_t, ti.i32)
         while sp > 0:
             sp -= 1
-            rest = ti.Vector([0] * 8, dt=ti.i32)
-            for j in ti.static(range(8)):
-                rest[j] = skey[sp, j]
-            near = _min8(rest)
+            # The entry's nearest lane left is kept beside it: an entry beyond the hit
+            # is dropped without reading its keys.
+            near = snode[sp, 1]
             if (near & ~7) <= limit:
+                lane = near & 7
+                k = ti.bit_cast(nodes[snode[sp, 0], 6][lane], ti.i32)
+                skey[sp, lane] = KEY_INF
                 left = ti.Vector([0] * 8, dt=ti.i32)
                 for j in ti.static(range(8)):
-                    left[j] = KEY_INF if rest[j] == near else rest[j]
-                    skey[sp, j] = left[j]
-                k = ti.bit_cast(nodes[snode[sp], 6][near & 7], ti.i32)
-                sp += 1 if (_min8(left) & ~7) <= limit else 0
+                    left[j] = skey[sp, j]
+                second = _min8(left)
+                snode[sp, 1] = second
+                sp += 1 if (second & ~7) <= limit else 0
                 going = 1
                 break
     return best, best_t, bu, bv
