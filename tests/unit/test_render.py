@@ -120,6 +120,13 @@ def _check_bvh(bvh: LBVH, corners, origins, dirs, min_hits: float):
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     assert np.abs(np.einsum("ij,ij->i", p - tri[:, 0], n)).max() < 1e-4
+    # The barycentrics (they interpolate the shading normals) are the hit's, in the
+    # triangle, and the brute force's: a lane mix-up in the leaf test moves them.
+    uv = bvh.barycentrics(origins, dirs)[hit].astype(np.float64)
+    np.testing.assert_allclose(uv, bvh.barycentrics(origins, dirs, brute=True)[hit], atol=1e-4)
+    assert uv.min() >= 0.0 and (uv.sum(axis=1) <= 1.0 + 1e-6).all()
+    q = tri[:, 0] + uv[:, :1] * (tri[:, 1] - tri[:, 0]) + uv[:, 1:] * (tri[:, 2] - tri[:, 0])
+    assert np.abs(q - p).max() < 1e-4
 
 
 def test_bvh_matches_brute_force_on_triangle_soup():

@@ -7,8 +7,8 @@ Build, every frame (:meth:`BVH.build`):
    :mod:`icemelt.render.pathtracer.bvh_build`): every range of triangles of the
    level is split where the surface area heuristic over 12 centroid bins per axis
    is least, or becomes a leaf of at most ``leaf_max`` (default 8) triangles (one
-   8-lane block of the walks) unless its halves lie apart; the host reads one counter per level (how many ranges the next
-   level has);
+   8-lane block of the walks) unless its halves lie apart; the host reads one
+   counter per level (how many ranges the next level has);
 3. the host renumbers the nodes depth first (``numpy``, a few vector operations per
    level: subtree sizes bottom up, then offsets top down), so child a follows its
    parent in memory and the tree does not depend on thread timing;
@@ -316,20 +316,28 @@ class BVH:
         o.from_numpy(origins)
         d.from_numpy(dirs)
         hid, ht, hany = ti.ndarray(ti.i32, m), ti.ndarray(ti.f32, m), ti.ndarray(ti.i32, m)
+        huv = ti.ndarray(ti.math.vec2, m)
         t_max = float(min(t_max, INF))
         if brute:
-            _query_brute(self.tri, self.tri_id, self.n, o, d, t_max, hid, ht, hany)
+            _query_brute(self.tri, self.tri_id, self.n, o, d, t_max, hid, ht, huv, hany)
         else:
-            _query_bvh(self.wide, self.blocks, self.tri_id, self.n, o, d, t_max, hid, ht, hany)
+            _query_bvh(self.wide, self.blocks, self.tri_id, self.n, o, d, t_max, hid, ht, huv,
+                       hany)
         t = ht.to_numpy().astype(np.float64)
         t[t >= INF] = np.inf
-        return hid.to_numpy(), t, hany.to_numpy().astype(bool)
+        return hid.to_numpy(), t, hany.to_numpy().astype(bool), huv.to_numpy()
 
     def closest_hits(self, origins: np.ndarray, dirs: np.ndarray,
                      t_max: float = np.inf) -> Tuple[np.ndarray, np.ndarray]:
         """Closest hit per ray through the tree: (triangle index in the build input, -1 on a
         miss; t, inf on a miss). origins, dirs: (m, 3) float (m, and any length)."""
         return self._query(origins, dirs, t_max, False)[:2]
+
+    def barycentrics(self, origins: np.ndarray, dirs: np.ndarray, t_max: float = np.inf,
+                     brute: bool = False) -> np.ndarray:
+        """(m, 2) float32 barycentrics (u, v) of corners 1 and 2 at each ray's closest hit
+        (0 on a miss), as the path tracer interpolates shading normals with them."""
+        return self._query(origins, dirs, t_max, brute)[3]
 
     def closest_hits_brute(self, origins: np.ndarray, dirs: np.ndarray,
                            t_max: float = np.inf) -> Tuple[np.ndarray, np.ndarray]:

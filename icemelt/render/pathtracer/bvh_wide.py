@@ -92,10 +92,9 @@ def collapse(lo: np.ndarray, hi: np.ndarray, ref: np.ndarray):
         nodes[:, 7, axis] = np.where(valid, lo_f[q, axis], np.inf).min(axis=1)
         nodes[:, 7, 3 + axis] = np.where(valid, hi_f[q, axis], -np.inf).max(axis=1)
     r = rf[q]
-    leaf = valid & (r < 0)
-    first = np.unique(~r[leaf] >> LEAF_BITS)  # a leaf's first triangle names it
+    code = ~r[valid & (r < 0)]
+    first = np.unique(code >> LEAF_BITS)  # a leaf's first triangle names it
     count = np.zeros(first.size, np.int64)
-    code = ~r[leaf]
     count[np.searchsorted(first, code >> LEAF_BITS)] = (code & ((1 << LEAF_BITS) - 1)) + 1
     block = np.searchsorted(first, np.where(r < 0, ~r, 0) >> LEAF_BITS)
     child = np.where(r >= 0, wide_of[np.maximum(r, 0)], ~block)

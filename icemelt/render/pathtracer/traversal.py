@@ -295,12 +295,14 @@ def _query_bvh(nodes: ti.types.ndarray(dtype=vec8, ndim=2),
                dirs: ti.types.ndarray(dtype=vec3, ndim=1), t_max: ti.f32,
                hit_id: ti.types.ndarray(dtype=ti.i32, ndim=1),
                hit_t: ti.types.ndarray(dtype=ti.f32, ndim=1),
+               hit_uv: ti.types.ndarray(dtype=ti.math.vec2, ndim=1),
                hit_any: ti.types.ndarray(dtype=ti.i32, ndim=1)):
     for r in range(origins.shape[0]):
         skey, snode = walk_stack()
-        i, t, _u, _v = closest_hit(nodes, blocks, n, origins[r], dirs[r], t_max, skey, snode)
+        i, t, u, v = closest_hit(nodes, blocks, n, origins[r], dirs[r], t_max, skey, snode)
         hit_id[r] = tri_id[i] if i >= 0 else -1
         hit_t[r] = t if i >= 0 else INF
+        hit_uv[r] = ti.Vector([u, v])
         hit_any[r] = any_hit(nodes, blocks, n, origins[r], dirs[r], t_max, skey, snode)
 
 
@@ -311,14 +313,18 @@ def _query_brute(tri: ti.types.ndarray(dtype=vec3, ndim=2),
                  dirs: ti.types.ndarray(dtype=vec3, ndim=1), t_max: ti.f32,
                  hit_id: ti.types.ndarray(dtype=ti.i32, ndim=1),
                  hit_t: ti.types.ndarray(dtype=ti.f32, ndim=1),
+                 hit_uv: ti.types.ndarray(dtype=ti.math.vec2, ndim=1),
                  hit_any: ti.types.ndarray(dtype=ti.i32, ndim=1)):
     for r in range(origins.shape[0]):
         best = -1
         best_t = t_max
+        bu = 0.0
+        bv = 0.0
         for i in range(n):
-            t, _u, _v = intersect_triangle(tri, i, origins[r], dirs[r], best_t)
+            t, u, v = intersect_triangle(tri, i, origins[r], dirs[r], best_t)
             if t < best_t:
-                best, best_t = i, t
+                best, best_t, bu, bv = i, t, u, v
         hit_id[r] = tri_id[best] if best >= 0 else -1
         hit_t[r] = best_t if best >= 0 else INF
+        hit_uv[r] = ti.Vector([bu, bv])
         hit_any[r] = 1 if best >= 0 else 0
