@@ -313,6 +313,27 @@ def test_kernels_compile_once_for_any_triangle_count_and_resolution():
     assert [len(k._primal.compiled_kernels) for k in kernels] == [1, 1, 1, 1]
 
 
+def test_rows_spread_over_threads_give_the_same_picture():
+    """The kernel loops over rows in the order j * step mod height (so each CPU thread's
+    contiguous share of the loop covers the whole image); every pixel must still get
+    its own samples: the picture equals the one traced in plain row order."""
+    from icemelt.render.pathtracer.integrator import row_order_step
+
+    for h in (1, 2, 3, 4, 9, 12, 270, 540, 1080):
+        step = row_order_step(h)
+        assert sorted((j * step) % h for j in range(h)) == list(range(h))
+        assert h <= 2 or abs(step - 0.618 * h) < 0.05 * h + 2
+    settings = {"resolution": [23, 12], "sun": {"intensity": 3.0}}
+    pt = PathTracer(Render.model_validate(settings), bounds=UNIT_BOX)
+    assert pt._row_step == 7
+    pt.set_meshes([(_sphere(0.6, 2), "ice")])
+    spread = pt.render(4)
+    pt._row_step = 1
+    plain = pt.render(4)
+    assert spread.std() > 0.05
+    np.testing.assert_array_equal(spread, plain)
+
+
 # --------------------------------------------------------------- tone mapping
 
 

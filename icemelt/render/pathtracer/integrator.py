@@ -63,6 +63,16 @@ RR_MAX_SURVIVAL = 0.95
 PATHS_PER_LAUNCH = 1 << 23
 
 
+def row_order_step(height: int) -> int:
+    """The step that spreads consecutive loop rows over the image: the integer nearest
+    height / golden ratio that is coprime with height (1 for 1 or 2 rows)."""
+    if height <= 2:
+        return 1
+    target = height * (math.sqrt(5.0) - 1.0) / 2.0
+    return min((k for k in range(1, height) if math.gcd(k, height) == 1),
+               key=lambda k: abs(k - target))
+
+
 @ti.kernel
 def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
            albedo_acc: ti.types.ndarray(dtype=vec3, ndim=2),
@@ -78,7 +88,7 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
            eye: vec3, basis: ti.math.mat3, film: ti.math.vec4,
            sun: ti.math.vec4, sun_radiance: vec3, ground: ti.math.vec2,
            max_depth: ti.i32, first_sample: ti.i32, n_samples: ti.i32, seed: ti.i32,
-           eps: ti.f32, transparent_shadows: ti.i32, clamp: ti.f32):
+           eps: ti.f32, transparent_shadows: ti.i32, clamp: ti.f32, row_step: ti.i32):
     height = accum.shape[0]
     width = accum.shape[1]
     sun_dir = ti.Vector([sun.x, sun.y, sun.z])
@@ -88,7 +98,11 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
     sun_cos = 1.0 - sun_one_minus_cos
     ground_on = 1 if ground.x > 0.0 else 0
     ground_z = ground.y
-    for y, x in ti.ndrange(height, width):
+    for j, x in ti.ndrange(height, width):
+        # Loop row j is image row j * row_step mod height (row_step coprime with it):
+        # the CPU backend gives each thread one contiguous share of the loop, which
+        # is then rows from all over the image instead of one band of it.
+        y = (j * row_step) % height
         skey, snode = walk_stack()
         total = ti.Vector([0.0, 0.0, 0.0])
         total_albedo = ti.Vector([0.0, 0.0, 0.0])
@@ -249,6 +263,7 @@ class PathTracer:
         self._albedo = ti.ndarray(vec3, (h, w))
         self._normal = ti.ndarray(vec3, (h, w))
         self._clamped = ti.ndarray(ti.f32, (2,))
+        self._row_step = row_order_step(h)
         self.samples = 0
         extent = float(np.max(self.hi - self.lo))
         self.eps = 2e-5 * max(extent, 1e-3)
@@ -316,7 +331,7 @@ class PathTracer:
                    self._sun, self._sun_radiance, self._ground, int(s.max_depth),
                    self.samples, n, int(s.seed), float(self.eps),
                    1 if s.transparent_shadows else 0,
-                   0.0 if s.clamp is None else float(s.clamp))
+                   0.0 if s.clamp is None else float(s.clamp), self._row_step)
             self.samples += n
             left -= n
 
