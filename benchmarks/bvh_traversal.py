@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     n = (args.rays // CHUNK) * CHUNK
     rng = np.random.default_rng(1)
     O, D, out = ti.ndarray(vec3, n), ti.ndarray(vec3, n), ti.ndarray(ti.f32, n)
-    wide_t = ti.types.ndarray(dtype=ti.types.vector(8, ti.f32), ndim=2)
+    wide_t = ti.types.ndarray(dtype=ti.types.vector(8, ti.f32), ndim=1)
     rays_t = ti.types.ndarray(dtype=vec3, ndim=1)
     f32_t = ti.types.ndarray(dtype=ti.f32, ndim=1)
 

@@ -131,8 +131,8 @@ class BVH:
         self.tri_id = ti.ndarray(ti.i32, cap)
         # The wide tree the walks use (about one wide node per 4-5 triangles; grown
         # in _widen when a tree needs more).
-        self.wide = ti.ndarray(ti.types.vector(WIDTH, ti.f32), (cap // 3 + 2, NODE_ROWS))
-        self.blocks = ti.ndarray(ti.types.vector(WIDTH, ti.f32), (cap // 2 + 2, BLOCK_ROWS))
+        self.wide = ti.ndarray(ti.types.vector(WIDTH, ti.f32), ((cap // 3 + 2) * NODE_ROWS,))
+        self.blocks = ti.ndarray(ti.types.vector(WIDTH, ti.f32), ((cap // 2 + 2) * BLOCK_ROWS,))
         self.n_blocks = 0
         self._host_nodes = np.zeros((0, 4, 4), np.int32)
 
@@ -293,10 +293,10 @@ class BVH:
         ``own_lo``, ``own_hi`` (w, 3) each node's own box; ``block_tri`` (b, 8) int32 the
         sorted triangle of each lane of the leaf blocks (a leaf ref ``r`` is block
         ``~r``), ``block_rows`` (b, 9, 8) float32 their corner-0 and edge rows."""
-        raw = self.wide.to_numpy()[:self.n_wide]
+        raw = self.wide.to_numpy()[:self.n_wide * NODE_ROWS].reshape(-1, NODE_ROWS, WIDTH)
         lo = np.ascontiguousarray(raw[:, 0:6:2].transpose(0, 2, 1))
         hi = np.ascontiguousarray(raw[:, 1:6:2].transpose(0, 2, 1))
-        blk = self.blocks.to_numpy()[:self.n_blocks]
+        blk = self.blocks.to_numpy()[:self.n_blocks * BLOCK_ROWS].reshape(-1, BLOCK_ROWS, WIDTH)
         return {"lo": lo, "hi": hi, "ref": np.ascontiguousarray(raw[:, 6]).view(np.int32),
                 "used": np.all(lo <= hi, axis=2), "own_lo": raw[:, 7, :3], "own_hi": raw[:, 7, 3:6],
                 "block_tri": np.ascontiguousarray(blk[:, 9]).view(np.int32),
@@ -352,13 +352,14 @@ class BVH:
 
 
 def _upload(arr, rows: np.ndarray):
-    """``rows`` (k, r, 8) into the vec8 ndarray ``arr`` (grown by half when too short);
-    returns the array that holds them."""
-    if len(rows) > arr.shape[0]:
-        arr = ti.ndarray(ti.types.vector(WIDTH, ti.f32), (int(len(rows) * _GROWTH) + 1,
-                                                          rows.shape[1]))
-    full = np.zeros((arr.shape[0],) + rows.shape[1:], np.float32)
-    full[:len(rows)] = rows
+    """``rows`` (k, r, 8) into the 1-D vec8 ndarray ``arr`` as k r rows (grown by half
+    when too short); returns the array that holds them."""
+    flat = rows.reshape(-1, WIDTH)
+    if len(flat) > arr.shape[0]:
+        arr = ti.ndarray(ti.types.vector(WIDTH, ti.f32), ((int(len(rows) * _GROWTH) + 1)
+                                                          * rows.shape[1],))
+    full = np.zeros((arr.shape[0], WIDTH), np.float32)
+    full[:len(flat)] = flat
     arr.from_numpy(full)
     return arr
 

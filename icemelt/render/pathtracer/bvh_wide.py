@@ -14,7 +14,8 @@ Ylitie et al. 2017, would pack the small subtrees near the leaves better). The
 wide nodes of a level are expanded together (numpy, a few operations per round, 6
 rounds), from the root down, and numbered breadth first.
 
-Layout: ``nodes[w]`` is 8 rows of 8 ``f32`` lanes, one lane per child::
+Layout: ``nodes[w]`` is 8 rows of 8 ``f32`` lanes, one lane per child (on the device
+the rows of all nodes follow one another in a 1-D array, node w's at 8 w)::
 
     lo x, hi x, lo y, hi y, lo z, hi z, ref (i32 bits), own box
 
@@ -28,11 +29,9 @@ ray.
 """
 import numpy as np
 
-from icemelt.render.pathtracer.traversal import LEAF_BITS
+from icemelt.render.pathtracer.traversal import BLOCK_ROWS, LEAF_BITS, NODE_ROWS
 
 WIDTH = 8
-NODE_ROWS = 8
-BLOCK_ROWS = 10
 EXPAND_ROUNDS = WIDTH - 2
 
 

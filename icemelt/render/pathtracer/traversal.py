@@ -2,11 +2,11 @@
 ray-box tests, the closest hit by a stack walk of the 8-wide tree (nearest child
 first) and an any-hit walk for shadow rays.
 
-The walks use the wide nodes of :mod:`.bvh_wide` (``nodes`` (w, 8) rows of 8 f32
-lanes: lo x, hi x, lo y, hi y, lo z, hi z, ref bits, the node's own box), 8 boxes
-per visit, and its leaf blocks (``blocks`` (b, 10) rows of 8 f32 lanes: corner 0,
-edge 1, edge 2 by component, then the sorted triangle index bits), 8 triangles per
-leaf. The binary records the build makes (kept for checks and the collapse) are
+The walks use the wide nodes of :mod:`.bvh_wide` (``nodes``: 8 rows of 8 f32
+lanes a node, lo x, hi x, lo y, hi y, lo z, hi z, ref bits, the node's own box, node
+k at row 8 k of a 1-D array), 8 boxes per visit, and its leaf blocks (``blocks``: 10
+rows a block, corner 0, edge 1, edge 2 by component, then the sorted triangle index
+bits, block b at row 10 b), 8 triangles per leaf. The binary records the build makes (kept for checks and the collapse) are
 ``(m, 4)`` ivec4, one 64-byte record per internal node holding both children::
 
     nodes[k, 0] = (lo of child a, ref a)     nodes[k, 2] = (lo of child b, ref b)
@@ -34,6 +34,11 @@ vec8 = ti.types.vector(8, ti.f32)
 STACK_SIZE = 64
 DEPTH_CAP = 36
 LEAF_BITS = 3  # count - 1 in the low bits of ~ref
+#: Rows of 8 lanes per wide node and per leaf block. The arrays are 1-D (row k * rows
+#: + r): a constant row count makes a row's address a shift and an add, where a 2-D
+#: ndarray's runtime row stride costs a multiply on the walk's critical path.
+NODE_ROWS = 8
+BLOCK_ROWS = 10
 INF = 3.0e38
 #: Key of a lane whose box the ray misses (the bits of the largest finite f32).
 KEY_INF = 0x7F7FFFFF
@@ -111,9 +116,10 @@ def _leaf(blocks: ti.template(), b: ti.i32, o, d, best: ti.i32, best_t: ti.f32, 
     compiler keeps the 8 tests in vector registers (about 18 ns for 8 triangles
     against 67 ns for 8 scalar tests with early exits). The hit's t, u, v are read
     from its lane."""
-    v0x, v0y, v0z = blocks[b, 0], blocks[b, 1], blocks[b, 2]
-    e1x, e1y, e1z = blocks[b, 3], blocks[b, 4], blocks[b, 5]
-    e2x, e2y, e2z = blocks[b, 6], blocks[b, 7], blocks[b, 8]
+    r = b * BLOCK_ROWS
+    v0x, v0y, v0z = blocks[r], blocks[r + 1], blocks[r + 2]
+    e1x, e1y, e1z = blocks[r + 3], blocks[r + 4], blocks[r + 5]
+    e2x, e2y, e2z = blocks[r + 6], blocks[r + 7], blocks[r + 8]
     key = ti.Vector([0] * 8, dt=ti.i32)
     tt = ti.Vector([0.0] * 8)
     uu = ti.Vector([0.0] * 8)
@@ -142,7 +148,7 @@ def _leaf(blocks: ti.template(), b: ti.i32, o, d, best: ti.i32, best_t: ti.f32, 
     near = _min8(key)
     if near != KEY_INF:
         lane = near & 7
-        best = ti.bit_cast(blocks[b, 9][lane], ti.i32)
+        best = ti.bit_cast(blocks[r + 9][lane], ti.i32)
         best_t, bu, bv = tt[lane], uu[lane], vv[lane]
     return best, best_t, bu, bv
 
@@ -151,7 +157,7 @@ def _leaf(blocks: ti.template(), b: ti.i32, o, d, best: ti.i32, best_t: ti.f32, 
 def walk_stack():
     """A stack (keys, entries) for :func:`closest_hit` and :func:`any_hit`: make one
     per thread and pass it to every walk (zeroing it per walk would cost a sixth of a
-    short walk). An entry is a node's 8 child keys and (node, nearest key left)."""
+    short walk). An entry is a node's 8 child keys and (its first row, nearest key left)."""
     return (ti.Matrix([[0] * 8 for _ in ti.static(range(STACK_SIZE))], dt=ti.i32),
             ti.Matrix([[0] * 2 for _ in ti.static(range(STACK_SIZE))], dt=ti.i32))
 
@@ -189,7 +195,7 @@ def _walk(nodes: ti.template(), blocks: ti.template(), o, d, t_max: ti.f32,
     k = 0
     going = 1
     # The root's own box first: most rays of a frame miss the objects altogether.
-    own = nodes[0, 7]
+    own = nodes[7]
     # Lane numbers of the keys as lane0 + j, lane0 = 0 read from the tree (lanes 6, 7
     # of the own-box row): with literal j the compiler folds `| 0` and `(x & ~7) | 7`
     # and rebuilds the key vector by shuffles, about 12 more instructions a visit.
@@ -202,12 +208,13 @@ def _walk(nodes: ti.template(), blocks: ti.template(), o, d, t_max: ti.f32,
         going = 0
     while going != 0:
         if k >= 0:
-            lx = nodes[k, nx]
-            ly = nodes[k, ny]
-            lz = nodes[k, nz]
-            hx = nodes[k, fx]
-            hy = nodes[k, fy]
-            hz = nodes[k, fz]
+            row = k * NODE_ROWS
+            lx = nodes[row + nx]
+            ly = nodes[row + ny]
+            lz = nodes[row + nz]
+            hx = nodes[row + fx]
+            hy = nodes[row + fy]
+            hz = nodes[row + fz]
             key = ti.Vector([0] * 8, dt=ti.i32)
             for j in ti.static(range(8)):
                 t_in = _max(_max(lx[j] * inv.x - oi.x, ly[j] * inv.y - oi.y),
@@ -223,10 +230,10 @@ def _walk(nodes: ti.template(), blocks: ti.template(), o, d, t_max: ti.f32,
                     rest[j] = KEY_INF if key[j] == near else key[j]
                     skey[sp, j] = rest[j]
                 second = _min8(rest)
-                snode[sp, 0] = k
+                snode[sp, 0] = row
                 snode[sp, 1] = second
                 sp = _min(sp + (1 if second != KEY_INF else 0), STACK_SIZE - 1)
-                k = ti.bit_cast(nodes[k, 6][near & 7], ti.i32)
+                k = ti.bit_cast(nodes[row + 6][near & 7], ti.i32)
                 continue
         else:
             best, best_t, bu, bv = _leaf(blocks, ~k, o, d, best, best_t, bu, bv, lane0)
@@ -242,7 +249,7 @@ def _walk(nodes: ti.template(), blocks: ti.template(), o, d, t_max: ti.f32,
             near = snode[sp, 1]
             if (near & ~7) <= limit:
                 lane = near & 7
-                k = ti.bit_cast(nodes[snode[sp, 0], 6][lane], ti.i32)
+                k = ti.bit_cast(nodes[snode[sp, 0] + 6][lane], ti.i32)
                 skey[sp, lane] = KEY_INF
                 left = ti.Vector([0] * 8, dt=ti.i32)
                 for j in ti.static(range(8)):
@@ -288,8 +295,8 @@ def any_hit(nodes: ti.template(), blocks: ti.template(), n: ti.i32, o, d, t_max:
 
 
 @ti.kernel
-def _query_bvh(nodes: ti.types.ndarray(dtype=vec8, ndim=2),
-               blocks: ti.types.ndarray(dtype=vec8, ndim=2),
+def _query_bvh(nodes: ti.types.ndarray(dtype=vec8, ndim=1),
+               blocks: ti.types.ndarray(dtype=vec8, ndim=1),
                tri_id: ti.types.ndarray(dtype=ti.i32, ndim=1), n: ti.i32,
                origins: ti.types.ndarray(dtype=vec3, ndim=1),
                dirs: ti.types.ndarray(dtype=vec3, ndim=1), t_max: ti.f32,
