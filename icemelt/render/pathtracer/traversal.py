@@ -6,8 +6,9 @@ The walks use the wide nodes of :mod:`.bvh_wide` (``nodes``: 8 rows of 8 f32
 lanes a node, lo x, hi x, lo y, hi y, lo z, hi z, ref bits, the node's own box, node
 k at row 8 k of a 1-D array), 8 boxes per visit, and its leaf blocks (``blocks``: 10
 rows a block, corner 0, edge 1, edge 2 by component, then the sorted triangle index
-bits, block b at row 10 b), 8 triangles per leaf. The binary records the build makes (kept for checks and the collapse) are
-``(m, 4)`` ivec4, one 64-byte record per internal node holding both children::
+bits, block b at row 10 b), 8 triangles per leaf. The binary records the build
+makes (kept for checks and the collapse) are ``(m, 4)`` ivec4, one 64-byte record
+per internal node holding both children::
 
     nodes[k, 0] = (lo of child a, ref a)     nodes[k, 2] = (lo of child b, ref b)
     nodes[k, 1] = (hi of child a, 0)         nodes[k, 3] = (hi of child b, 0)
