@@ -13,6 +13,9 @@ path tracer keeps one per pixel):
   rays inside ice (all hit the far side);
 * ``miss``: from radius 3 outwards (none enters the root box).
 
+Closest hits are also timed two rays at a time (``traversal.closest_hit_pair``,
+as the path tracer walks them), and must give the same hits.
+
 Prints milliseconds, M rays/s and ns per ray for each, the tree sizes, and checks
 the closest hits against the brute-force query (``BVH.closest_hits_brute``) on a
 subset.
@@ -89,6 +92,19 @@ def main(argv=None) -> int:
                 out[r] = t if i >= 0 else -1.0
 
     @ti.kernel
+    def pairs(nodes: wide_t, blocks: wide_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
+        for c in range(O.shape[0] // CHUNK):
+            ska, sna = tv.walk_stack()
+            skb, snb = tv.walk_stack()
+            for j in range(CHUNK // 2):
+                r = c * CHUNK + j
+                s = r + CHUNK // 2
+                ia, ta, _ua, _va, ib, tb, _ub, _vb = tv.closest_hit_pair(
+                    nodes, blocks, m, O[r], D[r], 1, O[s], D[s], 1, tv.INF, ska, sna, skb, snb)
+                out[r] = ta if ia >= 0 else -1.0
+                out[s] = tb if ib >= 0 else -1.0
+
+    @ti.kernel
     def any_(nodes: wide_t, blocks: wide_t, m: ti.i32, O: rays_t, D: rays_t, out: f32_t):
         for c in range(O.shape[0] // CHUNK):
             skey, snode = tv.walk_stack()
@@ -118,13 +134,16 @@ def main(argv=None) -> int:
         D.from_numpy(d)
         t_closest, t_hit = best_of(closest)
         t_any, hit_any = best_of(any_)
+        t_pair, t_hit2 = best_of(pairs)
+        bad += int((t_hit2 != t_hit).sum())
         k = min(n, 20_000)
         _, ref = bvh.closest_hits_brute(o[:k], d[:k])
         ref = np.where(np.isfinite(ref), ref, -1.0).astype(np.float32)
         bad += int((np.abs(ref - t_hit[:k]) > 1e-4).sum()) + int(((hit_any[:k] > 0) != (ref >= 0)).sum())
         print(f"{kind:8s} ({(t_hit >= 0).mean():4.0%} hit)  closest hit {1e3 * t_closest:7.1f} ms "
               f"{n / t_closest / 1e6:5.2f} M rays/s {1e9 * t_closest * info.threads / n:5.0f} ns/ray "
-              f"(thread time)   any hit {1e3 * t_any:7.1f} ms {n / t_any / 1e6:5.2f} M rays/s")
+              f"(thread time)   any hit {1e3 * t_any:7.1f} ms {n / t_any / 1e6:5.2f} M rays/s   "
+              f"closest hits in pairs {1e3 * t_pair:7.1f} ms")
         if args.dump and kind == "outside":
             os.makedirs(args.dump, exist_ok=True)
             bvh.nodes.to_numpy()[:bvh.n_nodes].astype("<i4").tofile(os.path.join(args.dump, "nodes.bin"))
@@ -133,7 +152,7 @@ def main(argv=None) -> int:
             d.astype("<f4").tofile(os.path.join(args.dump, "d.bin"))
             t_hit.astype("<f4").tofile(os.path.join(args.dump, "ref_t.bin"))
     if bad:
-        print(f"{bad} rays disagree with BVH.closest_hits_brute", file=sys.stderr)
+        print(f"{bad} rays disagree with BVH.closest_hits_brute or the single walk", file=sys.stderr)
     return 1 if bad else 0
 
 

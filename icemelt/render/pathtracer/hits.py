@@ -7,7 +7,7 @@ first opaque one.
 """
 import taichi as ti
 
-from icemelt.render.pathtracer.traversal import INF, any_hit, closest_hit
+from icemelt.render.pathtracer.traversal import INF, any_hit, closest_hit, closest_hit_pair
 from icemelt.render.pathtracer.materials import MAT_AIR, MAT_GROUND, TYPE_DIELECTRIC, fresnel_dielectric
 
 MAX_SHADOW_CROSSINGS = 8
@@ -20,7 +20,34 @@ def hit_scene(nodes: ti.template(), blocks: ti.template(), tri: ti.template(),
     """Closest surface: (material, t, geometric normal, shading normal); material -1 on a
     miss. skey, snode: the walk stack (``traversal.walk_stack``)."""
     i, t, u, v = closest_hit(nodes, blocks, n_tri, o, d, t_max, skey, snode)
+    return surface(tri, tri_nrm, tri_mat, ground_on, ground_z, o, d, i, t, u, v)
+
+
+@ti.func
+def hit_scene_pair(nodes: ti.template(), blocks: ti.template(), tri: ti.template(),
+                   tri_nrm: ti.template(), tri_mat: ti.template(), n_tri: ti.i32,
+                   ground_on: ti.i32, ground_z: ti.f32, oa, da, live_a: ti.i32, ob, db,
+                   live_b: ti.i32, ska: ti.template(), sna: ti.template(), skb: ti.template(),
+                   snb: ti.template()):
+    """:func:`hit_scene` of two rays walked together (``traversal.closest_hit_pair``);
+    a ray with live 0 is not traced (its material comes back -1)."""
+    ia, ta, ua, va, ib, tb, ub, vb = closest_hit_pair(nodes, blocks, n_tri, oa, da, live_a, ob,
+                                                      db, live_b, INF, ska, sna, skb, snb)
+    mat_a, ta, nga, nsa = surface(tri, tri_nrm, tri_mat, ground_on if live_a != 0 else 0,
+                                  ground_z, oa, da, ia, ta, ua, va)
+    mat_b, tb, ngb, nsb = surface(tri, tri_nrm, tri_mat, ground_on if live_b != 0 else 0,
+                                  ground_z, ob, db, ib, tb, ub, vb)
+    return mat_a, ta, nga, nsa, mat_b, tb, ngb, nsb
+
+
+@ti.func
+def surface(tri: ti.template(), tri_nrm: ti.template(), tri_mat: ti.template(),
+            ground_on: ti.i32, ground_z: ti.f32, o, d, i: ti.i32, t: ti.f32, u: ti.f32,
+            v: ti.f32):
+    """(material, t, geometric normal, shading normal) of triangle hit i at t (u, v its
+    barycentrics; i < 0 none) or of the ground plane where that is nearer."""
     mat = -1
+    t_hit = t
     ng = ti.Vector([0.0, 0.0, 1.0])
     ns = ng
     if i >= 0:
@@ -29,12 +56,12 @@ def hit_scene(nodes: ti.template(), blocks: ti.template(), tri: ti.template(),
         ns = ((1.0 - u - v) * tri_nrm[i, 0] + u * tri_nrm[i, 1] + v * tri_nrm[i, 2]).normalized()
     if ground_on != 0 and d.z != 0.0:
         tg = (ground_z - o.z) / d.z
-        if 0.0 < tg < t:
-            t = tg
+        if 0.0 < tg < t_hit:
+            t_hit = tg
             mat = MAT_GROUND
             ng = ti.Vector([0.0, 0.0, 1.0])
             ns = ng
-    return mat, t, ng, ns
+    return mat, t_hit, ng, ns
 
 
 @ti.func

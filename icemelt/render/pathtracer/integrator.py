@@ -38,6 +38,7 @@ import taichi as ti
 from icemelt.render.pathtracer.bvh import BVH, INF, BuildStats, smooth_corner_normals
 from icemelt.render.pathtracer.hits import exp_vec as _exp_vec
 from icemelt.render.pathtracer.hits import hit_scene as _hit_scene
+from icemelt.render.pathtracer.hits import hit_scene_pair as _hit_scene_pair
 from icemelt.render.pathtracer.hits import shadow as _shadow
 from icemelt.render.pathtracer.traversal import walk_stack
 from icemelt.render.pathtracer.camera import camera_frame, primary_ray
@@ -73,6 +74,149 @@ def row_order_step(height: int) -> int:
                key=lambda k: abs(k - target))
 
 
+def _side_by_side() -> bool:
+    """Whether the kernel traces a pixel's paths two at a time: on the CPU backends."""
+    return ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
+
+
+@ti.func
+def _camera_path(eye, basis, film, x: ti.i32, y: ti.i32, width: ti.i32, height: ti.i32,
+                 sample: ti.i32, seed: ti.i32):
+    """Sampler state and primary ray (o, d) of one sample of pixel (x, y)."""
+    state = seed_state(y * width + x, sample, seed)
+    state, jx = rand(state)
+    state, jy = rand(state)
+    state, l1 = rand(state)
+    state, l2 = rand(state)
+    o, d = primary_ray(eye, basis, film, (x + jx) / width, (y + jy) / height, l1, l2)
+    return state, o, d
+
+
+@ti.func
+def _vertex(mat: ti.i32, t: ti.f32, ng, ns, o, d, radiance, beta, sun_state: ti.i32,
+            prev_pdf: ti.f32, m_top: ti.i32, m_mid: ti.i32, m_low: ti.i32, aov_open: ti.i32,
+            albedo, normal, depth: ti.i32, state: ti.u32,
+            nodes: ti.template(), blocks: ti.template(), tri: ti.template(),
+            tri_nrm: ti.template(), tri_mat: ti.template(), n_tri: ti.i32, ground_on: ti.i32,
+            ground_z: ti.f32, mats: ti.template(), sky: ti.template(), sky_rot: ti.f32, sun,
+            sun_radiance, max_depth: ti.i32, eps: ti.f32, transparent_shadows: ti.i32,
+            skey: ti.template(), snode: ti.template()):
+    """One vertex of a path: the surface hit (mat, t, ng, ns; mat -1 a miss) shaded,
+    the next direction chosen. The path's state comes in and goes out (the same
+    names, then alive: 0 once the path has ended)."""
+    sun_dir = ti.Vector([sun.x, sun.y, sun.z])
+    sun_one_minus_cos = sun.w
+    sun_on = sun_radiance.max() > 0.0
+    sun_pdf = 1.0 / (2.0 * math.pi * sun_one_minus_cos)
+    sun_cos = 1.0 - sun_one_minus_cos
+    alive = 1
+    if mat < 0:
+        sky_l = sky_radiance(sky, d, sky_rot)
+        radiance += beta * sky_l
+        if aov_open != 0:  # the background is its own albedo, no normal
+            albedo += ti.min(beta * sky_l, 1.0)
+            aov_open = 0
+        if sun_on and d.dot(sun_dir) >= sun_cos:
+            w = 1.0
+            if sun_state == 1:
+                w = power_heuristic(prev_pdf, sun_pdf)
+            elif sun_state == 2:
+                w = 0.0
+            radiance += beta * sun_radiance * w
+        alive = 0
+    else:
+        sigma = mats[m_top, 2]
+        if sigma.max() > 0.0:  # absorbing medium (air has none)
+            beta *= _exp_vec(-sigma * t)
+        p = o + t * d
+        front = d.dot(ng) < 0.0
+        ngf = ng if front else -ng
+        nsf = ns if front else -ns
+        if nsf.dot(d) >= 0.0:
+            nsf = ngf  # shading normal turned away from the viewer
+        props = mats[mat, 3]
+        if ti.cast(props.x, ti.i32) == TYPE_DIELECTRIC:
+            eta_i = 1.0
+            eta_t = 1.0
+            if front:
+                eta_i = mats[m_top, 3].z
+                eta_t = props.z
+            else:
+                eta_i = props.z
+                eta_t = mats[m_mid, 3].z if m_top == mat else mats[m_top, 3].z
+            cos_i = -d.dot(nsf)
+            f, cos_t = fresnel_dielectric(cos_i, eta_i, eta_t)
+            state, u = rand(state)
+            if u < f:
+                d = reflect(d, nsf)
+                o = p + ngf * eps
+            else:
+                d = refract(d, nsf, eta_i / eta_t, cos_i, cos_t)
+                o = p - ngf * eps
+                if front:
+                    m_low = m_mid
+                    m_mid = m_top
+                    m_top = mat
+                elif m_top == mat:
+                    m_top = m_mid
+                    m_mid = m_low
+                    m_low = MAT_AIR
+            if sun_state != 0 and transparent_shadows != 0:
+                sun_state = 2
+        else:
+            kd = mats[mat, 0]
+            ks = mats[mat, 1]
+            rough = props.y
+            wo = -d
+            o = p + ngf * eps
+            if aov_open != 0:
+                # First non-specular vertex: the denoiser's albedo and normal are
+                # taken here, seen through any dielectric chain before it.
+                albedo += ti.min(beta * (kd + ks), 1.0)
+                normal += nsf
+                aov_open = 0
+            if sun_on:
+                state, a = rand(state)
+                state, b = rand(state)
+                wl = uniform_cone(a, b, sun_dir, sun_one_minus_cos)
+                if wl.dot(ngf) > 0.0:
+                    f_cos, pdf_b = opaque_eval(kd, ks, rough, nsf, wo, wl)
+                    if f_cos.max() > 0.0:
+                        tr, through = _shadow(nodes, blocks, tri, tri_nrm, tri_mat, n_tri,
+                                              ground_on, ground_z, mats, o, wl, m_top,
+                                              eps, transparent_shadows, skey, snode)
+                        w = 1.0 if through != 0 else power_heuristic(sun_pdf, pdf_b)
+                        radiance += beta * f_cos * tr * sun_radiance * (w / sun_pdf)
+            state, u0 = rand(state)
+            state, u1 = rand(state)
+            state, u2 = rand(state)
+            wi, weight, pdf = opaque_sample(kd, ks, rough, nsf, wo, u0, u1, u2)
+            # A direction below the geometric surface (possible with shading
+            # normals) is kept: it hits the surface again, which keeps energy.
+            if weight.max() <= 0.0:
+                alive = 0
+            else:
+                beta *= weight
+                d = wi
+                prev_pdf = pdf
+                sun_state = 1
+        if alive != 0:
+            depth += 1
+            # Roulette only after diffuse/glossy bounces: a dielectric bounce keeps the
+            # path weight, so ending paths there would only add noise.
+            if depth >= RR_START and sun_state == 1:
+                q = ti.min(beta.max(), RR_MAX_SURVIVAL)
+                state, u = rand(state)
+                if u >= q:
+                    alive = 0
+                else:
+                    beta /= q
+            if depth >= max_depth:
+                alive = 0
+    return (o, d, radiance, beta, sun_state, prev_pdf, m_top, m_mid, m_low, aov_open, albedo,
+            normal, depth, state, alive)
+
+
 @ti.kernel
 def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
            albedo_acc: ti.types.ndarray(dtype=vec3, ndim=2),
@@ -88,14 +232,10 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
            eye: vec3, basis: ti.math.mat3, film: ti.math.vec4,
            sun: ti.math.vec4, sun_radiance: vec3, ground: ti.math.vec2,
            max_depth: ti.i32, first_sample: ti.i32, n_samples: ti.i32, seed: ti.i32,
-           eps: ti.f32, transparent_shadows: ti.i32, clamp: ti.f32, row_step: ti.i32):
+           eps: ti.f32, transparent_shadows: ti.i32, clamp: ti.f32, row_step: ti.i32,
+           side_by_side: ti.template()):
     height = accum.shape[0]
     width = accum.shape[1]
-    sun_dir = ti.Vector([sun.x, sun.y, sun.z])
-    sun_one_minus_cos = sun.w
-    sun_on = sun_radiance.max() > 0.0
-    sun_pdf = 1.0 / (2.0 * math.pi * sun_one_minus_cos)
-    sun_cos = 1.0 - sun_one_minus_cos
     ground_on = 1 if ground.x > 0.0 else 0
     ground_z = ground.y
     for j, x in ti.ndrange(height, width):
@@ -103,136 +243,93 @@ def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
         # the CPU backend gives each thread one contiguous share of the loop, which
         # is then rows from all over the image instead of one band of it.
         y = (j * row_step) % height
-        skey, snode = walk_stack()
+        ska, sna = walk_stack()
+        skb, snb = walk_stack()
         total = ti.Vector([0.0, 0.0, 0.0])
         total_albedo = ti.Vector([0.0, 0.0, 0.0])
         total_normal = ti.Vector([0.0, 0.0, 0.0])
-        for s in range(n_samples):
-            state = seed_state(y * width + x, first_sample + s, seed)
-            state, jx = rand(state)
-            state, jy = rand(state)
-            state, l1 = rand(state)
-            state, l2 = rand(state)
-            o, d = primary_ray(eye, basis, film, (x + jx) / width, (y + jy) / height, l1, l2)
-            radiance = ti.Vector([0.0, 0.0, 0.0])
-            beta = ti.Vector([1.0, 1.0, 1.0])
-            sun_state = 0  # 0 count fully, 1 count with MIS weight, 2 do not count
-            prev_pdf = 0.0
-            m_top = MAT_AIR  # media stack, top = the medium the ray travels in
-            m_mid = MAT_AIR
-            m_low = MAT_AIR
-            aov_open = 1  # first-hit albedo and normal not written yet
-            depth = 0
-            while depth < max_depth:
-                mat, t, ng, ns = _hit_scene(nodes, blocks, tri, tri_nrm, tri_mat, n_tri,
-                                            ground_on, ground_z, o, d, INF, skey, snode)
-                if mat < 0:
-                    sky_l = sky_radiance(sky, d, sky_rot)
-                    radiance += beta * sky_l
-                    if aov_open != 0:  # the background is its own albedo, no normal
-                        total_albedo += ti.min(beta * sky_l, 1.0)
-                        aov_open = 0
-                    if sun_on and d.dot(sun_dir) >= sun_cos:
-                        w = 1.0
-                        if sun_state == 1:
-                            w = power_heuristic(prev_pdf, sun_pdf)
-                        elif sun_state == 2:
-                            w = 0.0
-                        radiance += beta * sun_radiance * w
-                    break
-                sigma = mats[m_top, 2]
-                if sigma.max() > 0.0:  # absorbing medium (air has none)
-                    beta *= _exp_vec(-sigma * t)
-                p = o + t * d
-                front = d.dot(ng) < 0.0
-                ngf = ng if front else -ng
-                nsf = ns if front else -ns
-                if nsf.dot(d) >= 0.0:
-                    nsf = ngf  # shading normal turned away from the viewer
-                props = mats[mat, 3]
-                if ti.cast(props.x, ti.i32) == TYPE_DIELECTRIC:
-                    eta_i = 1.0
-                    eta_t = 1.0
-                    if front:
-                        eta_i = mats[m_top, 3].z
-                        eta_t = props.z
-                    else:
-                        eta_i = props.z
-                        eta_t = mats[m_mid, 3].z if m_top == mat else mats[m_top, 3].z
-                    cos_i = -d.dot(nsf)
-                    f, cos_t = fresnel_dielectric(cos_i, eta_i, eta_t)
-                    state, u = rand(state)
-                    if u < f:
-                        d = reflect(d, nsf)
-                        o = p + ngf * eps
-                    else:
-                        d = refract(d, nsf, eta_i / eta_t, cos_i, cos_t)
-                        o = p - ngf * eps
-                        if front:
-                            m_low = m_mid
-                            m_mid = m_top
-                            m_top = mat
-                        elif m_top == mat:
-                            m_top = m_mid
-                            m_mid = m_low
-                            m_low = MAT_AIR
-                    if sun_state != 0 and transparent_shadows != 0:
-                        sun_state = 2
-                else:
-                    kd = mats[mat, 0]
-                    ks = mats[mat, 1]
-                    rough = props.y
-                    wo = -d
-                    o = p + ngf * eps
-                    if aov_open != 0:
-                        # First non-specular vertex: the denoiser's albedo and normal are
-                        # taken here, seen through any dielectric chain before it.
-                        total_albedo += ti.min(beta * (kd + ks), 1.0)
-                        total_normal += nsf
-                        aov_open = 0
-                    if sun_on:
-                        state, a = rand(state)
-                        state, b = rand(state)
-                        wl = uniform_cone(a, b, sun_dir, sun_one_minus_cos)
-                        if wl.dot(ngf) > 0.0:
-                            f_cos, pdf_b = opaque_eval(kd, ks, rough, nsf, wo, wl)
-                            if f_cos.max() > 0.0:
-                                tr, through = _shadow(nodes, blocks, tri, tri_nrm, tri_mat, n_tri,
-                                                      ground_on, ground_z, mats, o, wl, m_top,
-                                                      eps, transparent_shadows, skey, snode)
-                                w = 1.0 if through != 0 else power_heuristic(sun_pdf, pdf_b)
-                                radiance += beta * f_cos * tr * sun_radiance * (w / sun_pdf)
-                    state, u0 = rand(state)
-                    state, u1 = rand(state)
-                    state, u2 = rand(state)
-                    wi, weight, pdf = opaque_sample(kd, ks, rough, nsf, wo, u0, u1, u2)
-                    # A direction below the geometric surface (possible with shading
-                    # normals) is kept: it hits the surface again, which keeps energy.
-                    if weight.max() <= 0.0:
-                        break
-                    beta *= weight
-                    d = wi
-                    prev_pdf = pdf
-                    sun_state = 1
-                depth += 1
-                # Roulette only after diffuse/glossy bounces: a dielectric bounce keeps the
-                # path weight, so ending paths there would only add noise.
-                if depth >= RR_START and sun_state == 1:
-                    q = ti.min(beta.max(), RR_MAX_SURVIVAL)
-                    state, u = rand(state)
-                    if u >= q:
-                        break
-                    beta /= q
-            peak = radiance.max()
-            if clamp > 0.0 and peak > clamp:
-                ti.atomic_add(clamped[0], 1.0)
-                ti.atomic_add(clamped[1], (radiance * (1.0 - clamp / peak)).sum())
-                radiance *= clamp / peak
-            total += radiance
+        if ti.static(side_by_side):
+            # On the CPU, samples two at a time, paths a and b side by side: their closest
+            # hits are walked together (hits.hit_scene_pair); each path keeps its own
+            # sampler, so the picture is the one a path at a time gives.
+            for pair in range((n_samples + 1) // 2):
+                sample = first_sample + 2 * pair
+                state_a, o_a, d_a = _camera_path(eye, basis, film, x, y, width, height, sample, seed)
+                state_b, o_b, d_b = _camera_path(eye, basis, film, x, y, width, height, sample + 1,
+                                                 seed)
+                zero = ti.Vector([0.0, 0.0, 0.0])
+                one = ti.Vector([1.0, 1.0, 1.0])
+                rad_a, beta_a, alb_a, nrm_a = zero, one, zero, zero
+                rad_b, beta_b, alb_b, nrm_b = zero, one, zero, zero
+                # sun_state: 0 count the sun fully, 1 with the MIS weight, 2 not at all;
+                # media stacks (top = the medium the ray travels in), air at the bottom.
+                sun_a, pdf_a, top_a, mid_a, low_a, aov_a, depth_a = 0, 0.0, MAT_AIR, MAT_AIR, MAT_AIR, 1, 0
+                sun_b, pdf_b, top_b, mid_b, low_b, aov_b, depth_b = 0, 0.0, MAT_AIR, MAT_AIR, MAT_AIR, 1, 0
+                alive_a = 1 if max_depth > 0 else 0
+                alive_b = alive_a if 2 * pair + 1 < n_samples else 0
+                while alive_a + alive_b != 0:
+                    mat_a, t_a, ng_a, ns_a, mat_b, t_b, ng_b, ns_b = _hit_scene_pair(
+                        nodes, blocks, tri, tri_nrm, tri_mat, n_tri, ground_on, ground_z,
+                        o_a, d_a, alive_a, o_b, d_b, alive_b, ska, sna, skb, snb)
+                    if alive_a != 0:
+                        (o_a, d_a, rad_a, beta_a, sun_a, pdf_a, top_a, mid_a, low_a, aov_a, alb_a,
+                         nrm_a, depth_a, state_a, alive_a) = _vertex(
+                            mat_a, t_a, ng_a, ns_a, o_a, d_a, rad_a, beta_a, sun_a, pdf_a, top_a,
+                            mid_a, low_a, aov_a, alb_a, nrm_a, depth_a, state_a, nodes, blocks, tri,
+                            tri_nrm, tri_mat, n_tri, ground_on, ground_z, mats, sky, sky_rot, sun,
+                            sun_radiance, max_depth, eps, transparent_shadows, ska, sna)
+                    if alive_b != 0:
+                        (o_b, d_b, rad_b, beta_b, sun_b, pdf_b, top_b, mid_b, low_b, aov_b, alb_b,
+                         nrm_b, depth_b, state_b, alive_b) = _vertex(
+                            mat_b, t_b, ng_b, ns_b, o_b, d_b, rad_b, beta_b, sun_b, pdf_b, top_b,
+                            mid_b, low_b, aov_b, alb_b, nrm_b, depth_b, state_b, nodes, blocks, tri,
+                            tri_nrm, tri_mat, n_tri, ground_on, ground_z, mats, sky, sky_rot, sun,
+                            sun_radiance, max_depth, eps, transparent_shadows, skb, snb)
+                total += _clamped(rad_a, clamp, clamped)
+                total_albedo += alb_a
+                total_normal += nrm_a
+                if 2 * pair + 1 < n_samples:
+                    total += _clamped(rad_b, clamp, clamped)
+                    total_albedo += alb_b
+                    total_normal += nrm_b
+        else:
+            # Elsewhere (GPUs, where a thread's state is what limits occupancy; Vulkan) one
+            # path at a time.
+            for s in range(n_samples):
+                state_a, o_a, d_a = _camera_path(eye, basis, film, x, y, width, height,
+                                                 first_sample + s, seed)
+                zero = ti.Vector([0.0, 0.0, 0.0])
+                rad_a, beta_a, alb_a, nrm_a = zero, ti.Vector([1.0, 1.0, 1.0]), zero, zero
+                sun_a, pdf_a, top_a, mid_a, low_a, aov_a, depth_a = 0, 0.0, MAT_AIR, MAT_AIR, MAT_AIR, 1, 0
+                alive_a = 1 if max_depth > 0 else 0
+                while alive_a != 0:
+                    mat_a, t_a, ng_a, ns_a = _hit_scene(nodes, blocks, tri, tri_nrm, tri_mat, n_tri,
+                                                        ground_on, ground_z, o_a, d_a, INF, ska, sna)
+                    (o_a, d_a, rad_a, beta_a, sun_a, pdf_a, top_a, mid_a, low_a, aov_a, alb_a,
+                     nrm_a, depth_a, state_a, alive_a) = _vertex(
+                        mat_a, t_a, ng_a, ns_a, o_a, d_a, rad_a, beta_a, sun_a, pdf_a, top_a,
+                        mid_a, low_a, aov_a, alb_a, nrm_a, depth_a, state_a, nodes, blocks, tri,
+                        tri_nrm, tri_mat, n_tri, ground_on, ground_z, mats, sky, sky_rot, sun,
+                        sun_radiance, max_depth, eps, transparent_shadows, ska, sna)
+                total += _clamped(rad_a, clamp, clamped)
+                total_albedo += alb_a
+                total_normal += nrm_a
         # Plain stores (one thread per pixel): ``+=`` would compile to atomic adds.
         accum[y, x] = accum[y, x] + total
         albedo_acc[y, x] = albedo_acc[y, x] + total_albedo
         normal_acc[y, x] = normal_acc[y, x] + total_normal
+
+
+@ti.func
+def _clamped(radiance, clamp: ti.f32, clamped: ti.template()):
+    """``radiance`` scaled down to a peak of ``clamp`` (> 0; counted in ``clamped``)."""
+    peak = radiance.max()
+    out = radiance
+    if clamp > 0.0 and peak > clamp:
+        ti.atomic_add(clamped[0], 1.0)
+        ti.atomic_add(clamped[1], (radiance * (1.0 - clamp / peak)).sum())
+        out = radiance * (clamp / peak)
+    return out
 
 
 class PathTracer:
@@ -331,7 +428,8 @@ class PathTracer:
                    self._sun, self._sun_radiance, self._ground, int(s.max_depth),
                    self.samples, n, int(s.seed), float(self.eps),
                    1 if s.transparent_shadows else 0,
-                   0.0 if s.clamp is None else float(s.clamp), self._row_step)
+                   0.0 if s.clamp is None else float(s.clamp), self._row_step,
+                   _side_by_side())
             self.samples += n
             left -= n
 
