@@ -334,6 +334,25 @@ def test_rows_spread_over_threads_give_the_same_picture():
     np.testing.assert_array_equal(spread, plain)
 
 
+def test_paths_side_by_side_give_the_picture_of_one_at_a_time(monkeypatch):
+    """On the CPU the kernel traces a pixel's samples two at a time (their closest hits
+    walked together); with an odd sample count the last path runs alone. Each path
+    keeps its own sampler, so the picture, albedo and normal must be those of the
+    one-path-at-a-time kernel the GPU backends use (to rounding)."""
+    from icemelt.render.pathtracer import integrator
+
+    settings = {"resolution": [24, 14], "sun": {"intensity": 3.0}, "max_depth": 6}
+    pt = PathTracer(Render.model_validate(settings), bounds=UNIT_BOX)
+    pt.set_meshes([(_sphere(0.6, 2), "ice"), (trimesh.creation.box((2.0, 2.0, 0.2)), "water")])
+    assert integrator._side_by_side()
+    pair = pt.render(5), *pt.features()
+    monkeypatch.setattr(integrator, "_side_by_side", lambda: False)
+    single = pt.render(5), *pt.features()
+    assert pair[0].std() > 0.05 and np.abs(pair[2]).sum() > 0
+    for a, b in zip(pair, single):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-5)
+
+
 # --------------------------------------------------------------- tone mapping
 
 
