@@ -2,7 +2,9 @@
 
 One kernel launch adds ``n`` samples to every pixel of an accumulation buffer
 (progressive rendering: :meth:`PathTracer.add_samples` can be called again and
-the mean keeps converging). Per path vertex:
+the mean keeps converging). On the CPU a thread traces its pixel's paths two at a
+time and walks their closest hits together (latency hiding; the same picture as one
+at a time, which GPU backends keep). Per path vertex:
 
 * **miss**: add the sky radiance; add the sun's disc radiance when the direction is
   inside it -- fully after the camera or a chain of dielectric bounces, with the
@@ -58,9 +60,10 @@ ivec4 = ti.math.ivec4
 RR_START = 5
 RR_MAX_SURVIVAL = 0.95
 #: Samples per pixel per launch are chosen so one launch covers about this many paths
-#: (16 spp at 960 x 540). A thread traces a pixel's samples one after the other, and
-#: those paths take nearly the same way through the tree (warm caches and branch
-#: predictors): about 15 % faster on the CPU than one sample per launch.
+#: (16 spp at 960 x 540). A thread traces a pixel's samples one after the other (two
+#: side by side on the CPU), and those paths take nearly the same way through the
+#: tree (warm caches and branch predictors): about 15 % faster on the CPU than one
+#: sample per launch.
 PATHS_PER_LAUNCH = 1 << 23
 
 
