@@ -21,6 +21,7 @@ from icemelt.io import RunDir, RunDirError
 from icemelt.interrupt import Interrupted, exit_code, signal_name, signals_raise
 from icemelt.io.run_dir import SCENE_FILE
 from icemelt.scene import SceneError, load_scene, with_overrides
+from icemelt.timing import process_seconds
 
 log = logging.getLogger(__name__)
 
@@ -88,10 +89,28 @@ def cmd_check(args) -> int:
         f"first dt: {p.dt0:.4g} s",
         f"frames: {n_frames} at {tcfg.fps:g} fps ({duration:.6g} s simulated)",
         f"steps: about {steps} (duration / first dt)",
-        f"memory: {p.memory_bytes / 1e6:.1f} MB estimated ({p.grid_cells} grid cells)",
     ]
+    out += _memory_lines(loaded, p)
     print("\n".join(out))
     return EXIT_OK
+
+
+def _memory_lines(loaded, p) -> List[str]:
+    """``icemelt check``'s estimate of the run's peak resident memory, part by part."""
+    from icemelt.limits import (PEAK_MEMORY_LEAVES_OUT, peak_memory_parts, surface_bytes,
+                                voxelize_bytes)
+
+    scene, file = loaded.scene, str(loaded.path)
+    counts = p.built.counts
+    set_up = max(voxelize_bytes(scene, p.object_meshes, file), surface_bytes(scene, file))
+    parts = peak_memory_parts(scene, p.memory_bytes, p.built.n,
+                              counts.get("ice", 0) + counts.get("water", 0), set_up)
+    total = sum(b for _, b in parts)
+    shown = ", ".join(f"{what} {b / 1e6:.1f} MB" + (f" ({p.grid_cells} grid cells)"
+                                                      if what == "simulation fields" else "")
+                      for what, b in parts)
+    return [f"memory: {total / 1e6:.1f} MB peak estimated: {shown}",
+            f"memory estimate leaves out {PEAK_MEMORY_LEAVES_OUT}"]
 
 
 def cmd_bench(args) -> int:
@@ -133,7 +152,8 @@ def _blowup_line(e) -> str:
 def cmd_run(args) -> int:
     from tqdm import tqdm
 
-    from icemelt.run import Run, StopSignals
+    from icemelt.progress import StartTicker, cache_is_cold
+    from icemelt.run import Run
 
     resume = args.resume is not None
     if resume and args.overwrite:
@@ -158,41 +178,59 @@ def cmd_run(args) -> int:
         print(f"icemelt: {run_dir.root} is already at frame {int(state['frame'])} of "
               f"{n_frames}; nothing to do (use --frames N for more)")
         return EXIT_OK
-    try:  # a signal before the run folder is touched abandons the run at once
-        info = _start_taichi(args.arch)
-        run = Run(loaded, run_dir, state=state, profile=args.profile)
-    except Interrupted as e:
-        print(f"icemelt: interrupted ({e.name}) before the run started; nothing was written "
-              f"to {run_dir.root}", file=sys.stderr)
-        return e.exit_code
-    sim = run.sim
-    bar = None
+    start_frame = int(state["frame"]) if resume else 0
+    bar = tqdm(total=n_frames, initial=start_frame, desc=loaded.name, unit="frame",
+               file=sys.stderr, disable=True if args.quiet else None, dynamic_ncols=True)
+    ticker = None
+    try:
+        try:  # a signal before the run folder is touched abandons the run at once
+            info = _start_taichi(args.arch)
+            ticker = StartTicker(bar, cache_is_cold(info.cache)).start()
+            run = Run(loaded, run_dir, state=state, profile=args.profile)
+        except Interrupted as e:
+            bar.close()
+            print(f"icemelt: interrupted ({e.name}) before the run started; nothing was "
+                  f"written to {run_dir.root}", file=sys.stderr)
+            return e.exit_code
+        return _drive_run(run, run_dir, info, bar, ticker)
+    finally:
+        if ticker is not None:
+            ticker.stop()
+        bar.close()
+
+
+def _drive_run(run, run_dir, info, bar, ticker) -> int:
+    """The frames of ``run`` with the progress bar, then the summary lines."""
+    from icemelt.run import StopSignals
+
+    sim, loaded = run.sim, run.loaded
+    n_frames = run.n_frames
     try:
         # from here a first signal lets open() and the frame in progress finish
         with StopSignals() as stop:
             run.open()
             log.info("running %s on %s: frames %d..%d, %d particles -> %s", loaded.name,
                      info.arch, sim.frame + 1, n_frames, sim.n, run_dir.root)
-            bar = tqdm(total=n_frames, initial=sim.frame, desc=loaded.name, unit="frame",
-                       file=sys.stderr, disable=True if args.quiet else None,
-                       dynamic_ncols=True)
 
             def progress(p):
                 # One bar for simulating and rendering: a frame's time includes its
                 # picture, so tqdm's rate and ETA count both.
+                ticker.stop()
                 shown = f", pictures {p.output_wall:.0f} s" if p.output_wall >= 0.5 else ""
                 bar.set_postfix_str(f"t={p.time:.3f} s, {p.n_particles} particles, "
                                     f"{p.steps_per_s:.0f} steps/s{shown}", refresh=False)
                 bar.update(1)
 
+            compile0 = runtime.compile_seconds()
             res = run.run(progress, stop)
     except KeyboardInterrupt as e:  # a second Ctrl-C
-        if bar is not None:
-            bar.close()
+        ticker.stop()
+        bar.close()
         print(f"icemelt: interrupted at frame {sim.frame}; {run.written_summary()}; "
               f"checkpoint of frame {run.written.checkpoint_frame}; {_resume_hint(run_dir)}",
               file=sys.stderr)
         return exit_code(e)
+    ticker.stop()
     bar.close()
     if res.status == "blowup":
         print(f"{_blowup_line(res.error)}; last good checkpoint {run_dir.checkpoint} (frame "
@@ -203,15 +241,31 @@ def cmd_run(args) -> int:
         print(f"icemelt: interrupted after frame {sim.frame} of {n_frames}, checkpoint saved "
               f"({name}); {_resume_hint(run_dir)}", file=sys.stderr)
         return 128 + int(res.signum or 2)
-    n_moving = sim.built.counts["water"] + sim.built.counts["air"]
-    print(f"icemelt: {res.frames} frame{'s' if res.frames != 1 else ''} ({sim.time:.4g} s "
-          f"simulated), {res.steps} steps, {res.wall:.2f} s wall, "
-          f"{n_moving * res.steps / max(res.wall, 1e-9):.3g} particle-steps/s "
-          f"({n_moving} moving particles); simulate {res.wall - res.output_wall:.1f} s, "
-          f"pictures and files {res.output_wall:.1f} s")
+    print(_summary_line(run, res, runtime.compile_seconds() - compile0, info))
     print(f"output: {run_dir.root}")
     print(_pictures_line(run, res))
     return EXIT_OK
+
+
+def _summary_line(run, res, run_compile: float, info) -> str:
+    """The totals of a finished run, counted from the process's start: start-up
+    (imports, scene, particles, loading compiled kernels), compiling kernels,
+    simulating, pictures and files."""
+    sim = run.sim
+    total = process_seconds()
+    compiled = runtime.compile_seconds()
+    simulate = max(res.wall - res.output_wall - (run_compile - res.output_compile), 0.0)
+    pictures = max(run.output_wall - run.output_compile, 0.0)
+    start_up = max(total - compiled - simulate - pictures, 0.0)
+    n_moving = sim.built.counts["water"] + sim.built.counts["air"]
+    kept = f"kept in {info.cache}" if info.cache else "not kept: no writable cache folder"
+    kernels = (f"compiling kernels {compiled:.1f} s ({kept})" if compiled >= 0.05
+               else "kernels loaded from the cache")
+    return (f"icemelt: {res.frames} frame{'s' if res.frames != 1 else ''} ({sim.time:.4g} s "
+            f"simulated), {res.steps} steps, {total:.1f} s from start: start-up {start_up:.1f} s, "
+            f"{kernels}, simulate {simulate:.1f} s, pictures and files {pictures:.1f} s; "
+            f"{n_moving * res.steps / max(simulate, 1e-9):.3g} particle-steps/s "
+            f"({n_moving} moving particles)")
 
 
 def _pictures_line(run, res) -> str:

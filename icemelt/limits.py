@@ -116,3 +116,46 @@ def memory_estimate_bytes(n_particles: int, n_cells: int, max_neighbors: int = 6
     if max_candidates > 0:
         lists += (4 * int(max_candidates) + 12) * n_particles
     return int(n_particles * state.BYTES_PER_PARTICLE + lists + n_cells * 12 + (1 << 20))
+
+
+#: Resident memory of Python, numpy, Taichi and LLVM with the simulation's kernels
+#: compiled, on the CPU backend (measured 210-230 MB on scenes of a few hundred
+#: particles; docs/performance.md, "Cold start").
+RUNTIME_BYTES = 230 * 2**20
+#: What the path tracer adds on top: its kernels' compile at its peak (a first run;
+#: loading them from the cache takes about half) and the denoiser's network.
+PATH_TRACER_BYTES = 190 * 2**20
+#: Host bytes per pixel of a path-traced picture: three accumulation buffers (vec3
+#: f32) and their numpy copies, the denoiser's three inputs and its output (f32),
+#: the 8-bit picture.
+PIXEL_BYTES = 2 * 36 + 48 + 3
+#: Bytes per surface triangle while a frame is traced: the triangle, corner normals,
+#: material, leaf blocks and wide nodes, the build's scratch and the mesh on the host.
+TRIANGLE_BYTES = 400
+#: Surface triangles per ice or water particle, an upper figure (a block of 29 096
+#: particles at 1 cm gives 85 480 triangles on the 1 cm surface grid, 2.9 each).
+TRIANGLES_PER_PARTICLE = 4
+
+
+def peak_memory_parts(scene, fields_bytes: int, n_particles: int, n_surface_particles: int,
+                      set_up_bytes: int = 0):
+    """The parts of a run's peak resident memory, as (what, bytes) pairs: the
+    simulation's fields (``fields_bytes``) and host arrays, set-up or a frame's
+    surfaces (``set_up_bytes``), the pictures of ``scene.render`` and the runtime.
+    ``n_surface_particles``: ice and water particles (they make the surfaces)."""
+    parts = [("simulation fields", int(fields_bytes)),
+             ("host arrays, set-up and one frame's surfaces", 100 * n_particles + int(set_up_bytes))]
+    r = scene.render
+    if r.mode == "path":
+        w, h = r.resolution
+        parts.append((f"path-traced pictures {w} x {h}",
+                      PIXEL_BYTES * w * h + PATH_TRACER_BYTES
+                      + TRIANGLE_BYTES * TRIANGLES_PER_PARTICLE * n_surface_particles))
+    parts.append(("Python, Taichi and the compiled kernels", RUNTIME_BYTES))
+    return parts
+
+
+#: What :func:`peak_memory_parts` leaves out, for ``icemelt check``.
+PEAK_MEMORY_LEAVES_OUT = ("the raster preview's Vulkan device, the video encoder (a process "
+                          "of its own), USD and VTK exports, and on GPU backends the device "
+                          "memory, which the simulation fields' figure gives")

@@ -90,6 +90,7 @@ class RunResult:
     error: Optional[BaseException] = None
     video: Optional[Path] = None
     output_wall: float = 0.0  # s of wall spent writing pictures, meshes and files
+    output_compile: float = 0.0  # s of output_wall that compiled kernels (first pictures)
 
 
 @dataclass
@@ -141,6 +142,7 @@ class Run:
         self.written = _Written(logged=self.sim.frame, checkpoint_frame=self.sim.frame)
         self.outputs = None
         self.output_wall = 0.0  # s spent in the per-frame outputs (pictures, meshes, files)
+        self.output_compile = 0.0  # s of it spent compiling kernels
         self._log = None
         if run_dir is not None:
             from icemelt.render import FrameOutputs
@@ -185,7 +187,7 @@ class Run:
             w.last_particles = 0 if rd.write_particles(0, arrays, sim.time, self.formats) else None
             if self.outputs.active:
                 t_out = time.perf_counter()
-                self.outputs.write(0, arrays)
+                self._write_outputs(0, arrays)
                 self.output_wall += time.perf_counter() - t_out
             write_checkpoint(rd.checkpoint, sim.state_dict())
         w.checkpoint_frame = w.logged = sim.frame
@@ -217,7 +219,7 @@ class Run:
             if self.formats:
                 self.run_dir.write_particles(sim.frame, arrays, sim.time, self.formats)
                 self.written.last_particles = sim.frame
-            self.outputs.write(sim.frame, arrays)  # frames/NNNNN.png, meshes/
+            self._write_outputs(sim.frame, arrays)  # frames/NNNNN.png, meshes/
         ckpt_every = self.scene.output.checkpoint_every
         stopping = stop is not None and stop.requested
         if sim.frame % ckpt_every == 0 or sim.frame == self.n_frames or stopping:
@@ -232,6 +234,17 @@ class Run:
         self.written.logged = sim.frame
         return steps
 
+    def _write_outputs(self, frame: int, arrays) -> None:
+        """The frame's pictures and meshes; the kernels compiled meanwhile (the first
+        pictures) are counted in output_compile."""
+        from icemelt import runtime
+
+        c0 = runtime.compile_seconds()
+        try:
+            self.outputs.write(frame, arrays)
+        finally:
+            self.output_compile += runtime.compile_seconds() - c0
+
     def run(self, progress: Optional[Callable[[Progress], None]] = None,
             stop: Optional[StopSignals] = None) -> RunResult:
         """Frames up to the scene's frame count; stops early on ``stop.requested``.
@@ -244,10 +257,12 @@ class Run:
         stop = stop if stop is not None else StopSignals()
         t_start = time.perf_counter()
         steps0, frames0, out0 = sim.steps, sim.frame, self.output_wall
+        comp0 = self.output_compile
         sim.timers.reset()
         result = lambda status, **kw: RunResult(  # noqa: E731
             status=status, frames=sim.frame - frames0, steps=sim.steps - steps0,
-            wall=time.perf_counter() - t_start, output_wall=self.output_wall - out0, **kw)
+            wall=time.perf_counter() - t_start, output_wall=self.output_wall - out0,
+            output_compile=self.output_compile - comp0, **kw)
         try:
             while sim.frame < self.n_frames and not stop.requested:
                 self.advance(stop)

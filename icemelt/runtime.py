@@ -9,10 +9,25 @@ instead of raising, and a crashed child only means "not available here". Taichi'
 own log lines (``[W] ...``, written by its C++ logger straight to the process's
 stderr) are kept off the terminal: warnings only with INFO logging on, and what
 ``ti.init`` prints goes to this module's log.
+
+Compiled kernels are kept in Taichi's offline cache (:func:`cache_dir`: the folder
+``TI_OFFLINE_CACHE_FILE_PATH`` names, else ``~/.cache/taichi/ticache``). Taichi
+writes that cache only when its program is finalized (``ti.reset()``), which it
+never does by itself at exit: every ``@ti.kernel`` object holds the runtime, ours
+live in module globals, so the runtime outlives the interpreter's teardown and the
+kernels compiled in memory were dropped. :func:`init` therefore registers
+:func:`shutdown` to run at exit (a normal end, an exception, ``sys.exit``, and the
+stop signals, which the command line turns into exceptions). Where the cache folder
+cannot be written, kernels compile in every process and one warning says so.
+
+:func:`lean` marks kernels that Taichi's own IR optimisations make slow to compile
+for nothing: LLVM still optimises them fully (docs/performance.md, "Cold start").
 """
 from __future__ import annotations
 
+import atexit
 import contextlib
+import functools
 import io
 import logging
 import os
@@ -21,7 +36,8 @@ import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass
-from typing import Optional, Tuple
+from pathlib import Path
+from typing import Callable, Optional, Tuple
 
 log = logging.getLogger(__name__)
 
@@ -49,11 +65,22 @@ def default_arch() -> str:
 
 @dataclass(frozen=True)
 class RuntimeInfo:
-    """What :func:`init` started: backend name as Taichi reports it and CPU threads."""
+    """What :func:`init` started: backend name as Taichi reports it, CPU threads, and
+    the offline cache folder (None when compiled kernels are not kept)."""
 
     arch: str
     requested: str
     threads: int
+    cache: Optional[str] = None
+
+
+_NO_CACHE_PREFIX = "icemelt-uncached-kernels-"
+#: Environment variable that moves the offline cache (Taichi's own name for it).
+CACHE_ENV = "TI_OFFLINE_CACHE_FILE_PATH"
+#: The offline cache may grow to this many bytes before Taichi drops the least
+#: recently used kernels (Taichi's default, 100 MB, is less than one process of ours
+#: compiles for the CPU and a GPU backend together).
+CACHE_MAX_BYTES = 1 << 30
 
 
 class BackendUnavailable(RuntimeError):
@@ -172,10 +199,15 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False,
 
     ti_arch = {"cpu": ti.cpu, "gpu": ti.gpu, "cuda": ti.cuda,
                "vulkan": ti.vulkan, "metal": ti.metal}[arch]
+    cache = _writable_cache_dir()
     kwargs = dict(arch=ti_arch, default_fp=ti.f32, default_ip=ti.i32,
                   log_level=ti.WARN if log.isEnabledFor(logging.INFO) else ti.ERROR,
-                  debug=debug, offline_cache=True,
-                  random_seed=0)
+                  debug=debug, offline_cache=cache is not None,
+                  offline_cache_max_size_of_files=CACHE_MAX_BYTES, random_seed=0)
+    # Taichi makes its cache folder at exit even with the cache off: give it a
+    # throw-away one then (removed by shutdown).
+    kwargs["offline_cache_file_path"] = str(cache if cache is not None
+                                            else tempfile.mkdtemp(prefix=_NO_CACHE_PREFIX))
     if threads is not None:
         kwargs["cpu_max_num_threads"] = int(threads)
     if device_memory_GB is not None:
@@ -187,10 +219,103 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False,
     name = str(got).split(".")[-1]
     if arch in ("cuda", "vulkan", "metal") and name != arch:
         raise BackendUnavailable(f"backend {arch!r} is not available here (Taichi fell back to {name})")
+    # Taichi writes the kernels compiled in memory to the cache only in ti.reset();
+    # once per process (unregister first: init may run several times).
+    atexit.unregister(shutdown)
+    atexit.register(shutdown)
     info = current()
-    info = RuntimeInfo(arch=info.arch, requested=requested, threads=info.threads)
-    log.info("taichi started on %s (%d CPU threads)", info.arch, info.threads)
+    info = RuntimeInfo(arch=info.arch, requested=requested, threads=info.threads,
+                       cache=info.cache)
+    log.info("taichi started on %s (%d CPU threads), compiled kernels in %s", info.arch,
+             info.threads, info.cache or "memory only")
     return info
+
+
+def cache_dir() -> Path:
+    """The offline cache folder: ``$TI_OFFLINE_CACHE_FILE_PATH``, else Taichi's default
+    (``~/.cache/taichi/ticache``)."""
+    env = os.environ.get(CACHE_ENV, "").strip()
+    if env:
+        return Path(env).expanduser()
+    return Path.home() / ".cache" / "taichi" / "ticache"
+
+
+def _writable_cache_dir() -> Optional[Path]:
+    """:func:`cache_dir` made and tested for writing; None (with one warning) when it
+    cannot be written, so kernels are compiled but not kept."""
+    path = cache_dir()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".icemelt-write-test"):
+            pass
+    except OSError as e:
+        log.warning("compiled kernels will not be kept: the kernel cache %s cannot be written "
+                    "(%s); set %s to a writable folder", path, e.strerror or e, CACHE_ENV)
+        return None
+    return path
+
+
+def shutdown() -> None:
+    """Stop Taichi, writing the kernels compiled in this process to the offline cache
+    (registered by :func:`init` to run at exit; harmless when nothing runs). All
+    fields and ndarrays are gone afterwards."""
+    import taichi as ti
+
+    if ti.lang.impl.get_runtime().prog is None:
+        return
+    cfg = ti.lang.impl.current_cfg()
+    throw_away = None if cfg.offline_cache else Path(cfg.offline_cache_file_path)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), _native_output_logged():
+            ti.reset()
+    except Exception as e:  # at exit: never turn a finished run into a traceback
+        log.warning("writing the compiled kernels to %s failed: %s", cache_dir(), e)
+    if throw_away is not None and throw_away.name.startswith(_NO_CACHE_PREFIX):
+        import shutil
+
+        shutil.rmtree(throw_away, ignore_errors=True)
+
+
+def compile_seconds() -> float:
+    """Seconds this process has spent compiling kernels (Taichi's own count; kernels
+    loaded from the offline cache add nothing), 0 before :func:`init`."""
+    import taichi as ti
+
+    prog = ti.lang.impl.get_runtime().prog
+    return 0.0 if prog is None else float(prog.get_total_compilation_time())
+
+
+#: Taichi's IR passes that :func:`lean` kernels compile without.
+LEAN_OPTIONS = {"advanced_optimization": False}
+
+
+def lean(kernel: Callable) -> Callable:
+    """``kernel`` (a ``@ti.kernel``) compiled without Taichi's advanced IR passes.
+
+    Those passes (store forwarding and dead-store elimination over a control-flow
+    graph) grow steeply with a kernel's size: the path tracer's trace kernel took
+    14-18 minutes and 6.5 GB to compile with them, 9 s and 0.4 GB without, and ran no
+    slower, since LLVM optimises the same code afterwards (docs/performance.md). The
+    options are set around every call, since a kernel compiles at its first call
+    with each new set of argument types; they are part of the offline cache's key,
+    so a cached kernel is found again. The simulation's kernels keep the passes
+    (10-15 % faster steps with them).
+    """
+    @functools.wraps(kernel)
+    def call(*args, **kwargs):
+        import taichi as ti
+
+        cfg = ti.lang.impl.current_cfg()
+        old = {k: getattr(cfg, k) for k in LEAN_OPTIONS}
+        for k, v in LEAN_OPTIONS.items():
+            setattr(cfg, k, v)
+        try:
+            return kernel(*args, **kwargs)
+        finally:
+            for k, v in old.items():
+                setattr(cfg, k, v)
+
+    return call
 
 
 def current() -> RuntimeInfo | None:
@@ -202,7 +327,8 @@ def current() -> RuntimeInfo | None:
     cfg = ti.lang.impl.current_cfg()
     name = str(cfg.arch).split(".")[-1]
     threads = int(cfg.cpu_max_num_threads) if name in ("x64", "arm64") else 0
-    return RuntimeInfo(arch=name, requested=name, threads=threads)
+    cache = str(cfg.offline_cache_file_path) if cfg.offline_cache else None
+    return RuntimeInfo(arch=name, requested=name, threads=threads, cache=cache)
 
 
 def ensure(arch: str = "cpu") -> RuntimeInfo:

@@ -63,6 +63,14 @@ class FrameWorker:
         """(frame, (h, w, 3) uint8 picture, seconds per stage) of one frame's particles."""
         return frame, self.renderer.picture(arrays), dict(self.renderer.last_times)
 
+    def close(self) -> None:
+        """Stop Taichi, writing the worker's compiled kernels to the offline cache of
+        its node (an actor is killed afterwards, which runs no exit hooks)."""
+        from icemelt import runtime
+
+        self.renderer = None
+        runtime.shutdown()
+
 
 def _local_runtime_env() -> dict:
     """Workers of a cluster started here import icemelt from where the driver does."""
@@ -133,6 +141,7 @@ def render_on_cluster(run_root, address: Optional[str] = None, *, mode: Optional
                 on_frame(frame, pngs[frame])
             if queue:
                 submit(worker)
+        ray.get([w.close.remote() for w in pool])
         for w in pool:
             ray.kill(w)
     finally:

@@ -18,6 +18,7 @@ from icemelt.render.pathtracer import (
     to_srgb8, tone_map)
 from icemelt.scene import SceneError, scene_from_dict
 from icemelt.scene.render_schema import Camera, Render
+from tiny_scene import TINY_ICE
 
 FURNACE = {
     "resolution": [64, 48], "max_depth": 256,
@@ -488,17 +489,9 @@ def test_reference_scene_statistics(tmp_path):
 
 # ---------------------------------------------------------------------- CLI
 
-TINY = """\
-name: tiny
-domain: {lo: [0, 0, 0], hi: [0.3, 0.2, 0.3]}
-spacing: 0.03
-time: {frames: 5, fps: 30}
-objects:
-  - {kind: ice, primitive: {type: box, size: [0.09, 0.09, 0.09]}, position: [0.2, 0.1, 0.1]}
-water_blocks:
-  - {lo: [0, 0, 0], hi: [0.12, 0.2, 0.15]}
-render: {resolution: [64, 48], spp: 4}
-"""
+TINY = (TINY_ICE.replace("frames: 2", "frames: 5")
+        .replace("render: {mode: path, resolution: [32, 24], spp: 2}",
+                 "render: {resolution: [64, 48], spp: 4}"))
 
 
 def _one_error_line(capsys) -> str:

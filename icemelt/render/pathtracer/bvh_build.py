@@ -27,6 +27,7 @@ every run. The layout of node records and leaf refs is in
 import taichi as ti
 
 from icemelt.render.pathtracer.traversal import DEPTH_CAP, INF, leaf_ref
+from icemelt.runtime import lean
 
 vec3 = ti.math.vec3
 ivec4 = ti.math.ivec4
@@ -40,6 +41,7 @@ LEAF_SPLIT_GAIN = 1.5
 #: Cost of visiting a node (two box tests) relative to one triangle test.
 
 
+@lean
 @ti.kernel
 def _prepare(tri_in: ti.types.ndarray(dtype=vec3, ndim=2), n: ti.i32,
              cen: ti.types.ndarray(dtype=vec3, ndim=1),
@@ -72,6 +74,7 @@ def _as_bits(v, w: ti.i32):
                       ti.bit_cast(v.z, ti.i32), w])
 
 
+@lean
 @ti.kernel
 def _split_level(tasks: ti.types.ndarray(dtype=ivec4, ndim=1), n_tasks: ti.i32, level: ti.i32,
                  out_tasks: ti.types.ndarray(dtype=ivec4, ndim=1),
@@ -194,6 +197,7 @@ def _split_level(tasks: ti.types.ndarray(dtype=ivec4, ndim=1), n_tasks: ti.i32, 
             nodes[parent, 2 * side + 1] = _as_bits(hi, 0)
 
 
+@lean
 @ti.kernel
 def _gather(n: ti.i32, idx: ti.types.ndarray(dtype=ti.i32, ndim=1),
             tri_in: ti.types.ndarray(dtype=vec3, ndim=2),

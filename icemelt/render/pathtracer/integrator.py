@@ -50,6 +50,7 @@ from icemelt.render.pathtracer.materials import (
 from icemelt.render.pathtracer.sampling import power_heuristic, rand, seed_state, uniform_cone
 from icemelt.render.pathtracer.sky import sky_image, sky_radiance
 from icemelt.render.pathtracer.tonemap import to_srgb8
+from icemelt.runtime import lean
 
 log = logging.getLogger(__name__)
 
@@ -220,6 +221,7 @@ def _vertex(mat: ti.i32, t: ti.f32, ng, ns, o, d, radiance, beta, sun_state: ti.
             normal, depth, state, alive)
 
 
+@lean
 @ti.kernel
 def _trace(accum: ti.types.ndarray(dtype=vec3, ndim=2),
            albedo_acc: ti.types.ndarray(dtype=vec3, ndim=2),

@@ -27,6 +27,8 @@ The brute-force query is the reference the tests compare the tree against.
 """
 import taichi as ti
 
+from icemelt.runtime import lean
+
 vec3 = ti.math.vec3
 vec8 = ti.types.vector(8, ti.f32)
 #: Traversal stack depth. The build splits by the median once a branch is
@@ -337,6 +339,7 @@ def any_hit(nodes: ti.template(), blocks: ti.template(), n: ti.i32, o, d, t_max:
 # ---------------------------------------------------------------- query kernels
 
 
+@lean
 @ti.kernel
 def _query_bvh(nodes: ti.types.ndarray(dtype=vec8, ndim=1),
                blocks: ti.types.ndarray(dtype=vec8, ndim=1),
@@ -356,6 +359,7 @@ def _query_bvh(nodes: ti.types.ndarray(dtype=vec8, ndim=1),
         hit_any[r] = any_hit(nodes, blocks, n, origins[r], dirs[r], t_max, skey, snode)
 
 
+@lean
 @ti.kernel
 def _query_brute(tri: ti.types.ndarray(dtype=vec3, ndim=2),
                  tri_id: ti.types.ndarray(dtype=ti.i32, ndim=1), n: ti.i32,
