@@ -1,14 +1,17 @@
 """``icemelt check``'s peak-memory estimate against the measured peak of the same run.
 
-The run goes in a child process whose own peak resident memory comes from
-``os.wait4`` (what ``/usr/bin/time -f %M`` reports), once with path-traced pictures
-and once without: the estimate must be within 2x of each peak, and its path
-tracer's share within 2x of the difference between the two peaks.
+The run goes in a child process whose peak resident memory is its ``VmHWM`` in
+/proc, read until it exits, once with path-traced pictures and once without: the
+estimate must be within 2x of each peak, and its path tracer's share within 2x of
+the difference between the two peaks. (Not ``os.wait4``'s ``ru_maxrss``: Linux counts
+in it the memory of the process that forked the child, here a test worker of a
+gigabyte or more.)
 """
 import os
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -37,20 +40,35 @@ def _estimate(capsys, scene: Path) -> float:
     return float(re.search(r"^memory: ([\d.]+) MB peak estimated", out, re.M).group(1))
 
 
+def _hwm_kb(pid: int) -> int:
+    """The process's peak resident memory so far (kB), 0 once it is gone."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return 0
+
+
 def _measured_peak_mb(scene: Path, out: Path) -> float:
     """Peak resident memory (MB) of ``icemelt run scene`` in a child process."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen([sys.executable, "-m", "icemelt", "run", str(scene), "--out",
                              str(out), "-q", "--arch", "cpu"], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    peak = 0
     try:
-        _, status, usage = os.wait4(proc.pid, 0)
-    except BaseException:
-        proc.kill()
-        raise
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    assert proc.returncode == 0, proc.stderr.read()
-    return usage.ru_maxrss * 1024 / 1e6
+        while proc.poll() is None:
+            peak = max(peak, _hwm_kb(proc.pid))
+            time.sleep(0.02)
+        _, err = proc.communicate()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    return peak * 1024 / 1e6
 
 
 @pytest.mark.slow
