@@ -66,10 +66,33 @@ class BuiltScene:
     object_names: List[str]
     counts: Dict[str, int] = field(default_factory=dict)
     n_wall: int = 0
+    overlaps: List["Overlap"] = field(default_factory=list)
 
     @property
     def n(self) -> int:
         return self.particles.n
+
+
+#: Logger of the overlap warnings (``--strict`` makes them errors and silences it).
+OVERLAP_LOGGER = "icemelt.overlaps"
+
+
+@dataclass(frozen=True)
+class Overlap:
+    """Two sources of particles that claim the same lattice points: ``loser`` (a
+    source of ``of`` points) gives ``lost`` of them to ``winner``, which keeps all of
+    its own (solids win over ice, water objects, air objects and water blocks, in that
+    order). Each is logged as a warning on the ``icemelt.overlaps`` logger."""
+
+    winner: str
+    loser: str
+    lost: int
+    of: int
+
+    def describe(self) -> str:
+        return (f"{self.loser} overlaps {self.winner}: {self.loser} loses {self.lost} of its "
+                f"{self.of} particles there, {self.winner} none (solids win over ice, water "
+                f"objects, air objects and water blocks)")
 
 
 @dataclass
@@ -300,17 +323,25 @@ def build_particles(loaded, mass_volume: float, wall_layers: int, meshes=None) -
         sources.append((4, oid, idx, KIND_WATER, wb.velocity, wb.temperature, 0))
     sources.sort(key=lambda s: (s[0], s[1]))
 
-    taken = np.zeros(tuple(int(d) for d in lat.dims), dtype=bool)
-    parts = []
+    # the source that took each lattice point, -1 where none did yet
+    owner = np.full(tuple(int(d) for d in lat.dims), -1,
+                    dtype=np.int16 if len(names) < 2**15 else np.int32)
+    parts, overlaps = [], []
     for _, oid, idx, kind, vel, temp, flags in sources:
         if len(idx) == 0:
             continue
-        free = ~taken[idx[:, 0], idx[:, 1], idx[:, 2]]
+        had = owner[idx[:, 0], idx[:, 1], idx[:, 2]]
+        free = had < 0
+        if not free.all():
+            for winner, lost in zip(*np.unique(had[~free], return_counts=True)):
+                overlaps.append(Overlap(winner=names[int(winner)], loser=names[oid],
+                                        lost=int(lost), of=int(len(idx))))
+                logging.getLogger(OVERLAP_LOGGER).warning("%s", overlaps[-1].describe())
         idx = idx[free]
-        taken[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+        owner[idx[:, 0], idx[:, 1], idx[:, 2]] = oid
         parts.append((idx, kind, oid, vel, temp, flags))
     if scene.air.enabled:
-        idx = np.argwhere(~taken).astype(np.int32)
+        idx = np.argwhere(owner < 0).astype(np.int32)
         parts.append((idx, KIND_AIR, air_fill_id, (0.0, 0.0, 0.0), scene.air.temperature, 0))
 
     walls = wall_indices(lat)
@@ -345,7 +376,7 @@ def build_particles(loaded, mass_volume: float, wall_layers: int, meshes=None) -
     counts["wall"] = int(len(walls))
     counts["solid"] -= counts["wall"]
     return BuiltScene(particles=arrays, lattice=lat, object_names=names, counts=counts,
-                      n_wall=int(len(walls)))
+                      n_wall=int(len(walls)), overlaps=overlaps)
 
 
 def air_reference_density(scene) -> float:

@@ -73,6 +73,8 @@ def cmd_check(args) -> int:
     loaded = load_scene(args.scene)
     _start_taichi(args.arch)
     p = plan(loaded)
+    if args.strict:
+        _refuse_overlaps(loaded, p.built)
     tcfg = loaded.scene.time
     n_frames = tcfg.n_frames
     duration = n_frames / tcfg.fps
@@ -128,20 +130,27 @@ def _resume_hint(run_dir: RunDir) -> str:
 
 
 def _prepare_resume(args):
-    """(loaded, run_dir, state) of ``--resume RUN_DIR``; raises the user errors."""
+    """(loaded, run_dir, state, lock) of ``--resume RUN_DIR``, the folder's lock held
+    before anything of it is read; raises the user errors."""
     from icemelt.io.checkpoint import read_checkpoint
+    from icemelt.io.lock import RunLock
 
     if args.scene is not None:
         raise UsageError("give either SCENE or --resume RUN_DIR, not both")
     if args.out is not None:
         raise UsageError("--out cannot be used with --resume (the run continues in RUN_DIR)")
     run_dir = RunDir.existing(args.resume, need=(SCENE_FILE,))
-    if not run_dir.checkpoint.is_file():
-        raise RunDirError(f"{str(args.resume)!r} holds no {run_dir.checkpoint.name}; "
-                          f"it cannot be resumed")
-    loaded = load_scene(run_dir.scene_yaml)
-    state = read_checkpoint(run_dir.checkpoint)
-    return loaded, run_dir, state
+    lock = RunLock.writer(run_dir.root, "icemelt run --resume")
+    try:
+        if not run_dir.checkpoint.is_file():
+            raise RunDirError(f"{str(args.resume)!r} holds no {run_dir.checkpoint.name}; "
+                              f"it cannot be resumed")
+        loaded = load_scene(run_dir.scene_yaml)
+        state = read_checkpoint(run_dir.checkpoint)
+    except BaseException:
+        lock.release()
+        raise
+    return loaded, run_dir, state, lock
 
 
 def _blowup_line(e) -> str:
@@ -150,18 +159,30 @@ def _blowup_line(e) -> str:
 
 
 def cmd_run(args) -> int:
-    from tqdm import tqdm
-
-    from icemelt.progress import StartTicker, cache_is_cold
-    from icemelt.run import Run
-
     resume = args.resume is not None
     if resume and args.overwrite:
         raise UsageError("--overwrite cannot be used with --resume (the run continues)")
     if resume:
-        loaded, run_dir, state = _prepare_resume(args)
+        loaded, run_dir, state, lock = _prepare_resume(args)
     else:
-        loaded, run_dir, state = _load(args.scene), None, None
+        (loaded, run_dir, state), lock = (_load(args.scene), None, None), None
+    try:
+        return _run_locked(args, loaded, run_dir, state, lock)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _run_locked(args, loaded, run_dir, state, lock) -> int:
+    """``icemelt run`` once a resumed run's folder is locked (``lock``); a new run takes
+    the lock of its folder just before writing to it."""
+    from tqdm import tqdm
+
+    from icemelt.io.lock import RunLock
+    from icemelt.progress import StartTicker, cache_is_cold
+    from icemelt.run import Run
+
+    resume = state is not None
     loaded = _with_overrides(loaded, args.frames, None if resume else args.out, args.export,
                              args.render, args.checkpoint_every)
     scene = loaded.scene
@@ -187,12 +208,16 @@ def cmd_run(args) -> int:
             info = _start_taichi(args.arch)
             ticker = StartTicker(bar, cache_is_cold(info.cache)).start()
             run = Run(loaded, run_dir, state=state, profile=args.profile)
+            if args.strict:
+                _refuse_overlaps(loaded, run.sim.model.built)
         except Interrupted as e:
             bar.close()
             print(f"icemelt: interrupted ({e.name}) before the run started; nothing was "
                   f"written to {run_dir.root}", file=sys.stderr)
             return e.exit_code
-        return _drive_run(run, run_dir, info, bar, ticker)
+        # a resumed run's folder is locked already; a new one's from here
+        with lock if lock is not None else RunLock.writer(run_dir.root):
+            return _drive_run(run, run_dir, info, bar, ticker)
     finally:
         if ticker is not None:
             ticker.stop()
@@ -284,10 +309,17 @@ def _pictures_line(run, res) -> str:
 
 
 def cmd_render(args) -> int:
-    from icemelt.render import rerender_run
+    from icemelt.io.lock import RunLock
     from icemelt.render.frames import load_run
 
     load_run(args.run_dir)  # a bad RUN_DIR fails before Taichi starts
+    with RunLock.reader(args.run_dir, "icemelt render"):
+        return _render(args)
+
+
+def _render(args) -> int:
+    from icemelt.render import rerender_run
+
     t0 = time.perf_counter()
     if args.cluster is not None:
         from icemelt.render.cluster import parse_cluster, render_on_cluster
@@ -306,6 +338,7 @@ def cmd_render(args) -> int:
 
 def cmd_export(args) -> int:
     from icemelt.export.interop import check_formats, export_run
+    from icemelt.io.lock import RunLock
     from icemelt.render.frames import load_run
 
     check_formats(args.format)
@@ -313,7 +346,8 @@ def cmd_export(args) -> int:
     if "usd" in args.format:  # surfaces are marching cubes in Taichi
         _start_taichi(args.arch)
     t0 = time.perf_counter()
-    res = export_run(args.run_dir, args.format)
+    with RunLock.reader(args.run_dir, "icemelt export"):
+        res = export_run(args.run_dir, args.format)
     n = len(res.frames)
     print(f"icemelt: exported {n} frame{'s' if n != 1 else ''} ({', '.join(res.files)}) in "
           f"{time.perf_counter() - t0:.2f} s")
@@ -322,12 +356,17 @@ def cmd_export(args) -> int:
 
 
 def cmd_plot(args) -> int:
+    # matplotlib's own notes (a config folder it cannot write, as under a read-only
+    # HOME, where it falls back to a temporary one) are no concern of the user's
+    logging.getLogger("matplotlib").setLevel(logging.ERROR)
+    from icemelt.io.lock import RunLock
     from icemelt.io.plots import plot_run
     from icemelt.io.slices import plot_air_slices
 
-    files = plot_run(args.run_dir)
-    files += plot_air_slices(args.run_dir, frames=args.slice_frames, axis=args.slice_axis,
-                             at=args.slice_at)
+    with RunLock.reader(args.run_dir, "icemelt plot"):
+        files = plot_run(args.run_dir)
+        files += plot_air_slices(args.run_dir, frames=args.slice_frames, axis=args.slice_axis,
+                                 at=args.slice_at)
     print(f"icemelt: {len(files)} plots in {Path(args.run_dir) / 'plots'}: "
           f"{', '.join(p.name for p in files)}")
     return EXIT_OK
@@ -335,16 +374,17 @@ def cmd_plot(args) -> int:
 
 def cmd_view(args) -> int:
     from icemelt.render.raster import vulkan_available
-    from icemelt.viewer import Viewer, display_available
+    from icemelt.viewer import Viewer, display_problem
     from icemelt.solver import SimulationBlowUp
 
     if not args.offscreen and (args.frames is not None or args.out is not None):
         raise UsageError("--frames and --out go with --offscreen")
     loaded = _load(args.scene)
-    if not args.offscreen and not display_available():
-        raise UsageError("no display (DISPLAY / WAYLAND_DISPLAY not set) for the viewer "
-                         "window; use icemelt run --render raster for offscreen pictures, "
-                         "or icemelt view --offscreen")
+    problem = None if args.offscreen else display_problem()
+    if problem is not None:
+        raise UsageError(f"icemelt view needs a window and finds {problem}; start an X server "
+                         f"(or connect with ssh -X), or draw offscreen with icemelt view "
+                         f"--offscreen or icemelt run --render raster")
     ok, why = vulkan_available()
     if not ok:
         raise UsageError(f"the viewer needs a Vulkan device: {why}")
@@ -372,19 +412,35 @@ def cmd_view(args) -> int:
 
 
 @contextlib.contextmanager
-def _logging(verbose: bool):
-    """INFO (verbose) or WARNING logs of the ``icemelt`` logger to stderr, for one call."""
+def _logging(verbose: bool, strict: bool = False):
+    """INFO (verbose) or WARNING logs of the ``icemelt`` logger to stderr, for one call;
+    ``strict`` silences the overlap warnings (they become the error of _refuse_overlaps)."""
+    from icemelt.builder import OVERLAP_LOGGER
+
     logger = logging.getLogger("icemelt")
+    overlaps = logging.getLogger(OVERLAP_LOGGER)
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("icemelt: %(levelname)s: %(message)s"))
-    old_level = logger.level
+    old_level, old_overlaps = logger.level, overlaps.level
     logger.addHandler(handler)
     logger.setLevel(logging.INFO if verbose else logging.WARNING)
+    if strict:
+        overlaps.setLevel(logging.ERROR)
     try:
         yield
     finally:
         logger.removeHandler(handler)
         logger.setLevel(old_level)
+        overlaps.setLevel(old_overlaps)
+
+
+def _refuse_overlaps(loaded, built) -> None:
+    """``--strict``: the first overlap of objects as the run's one error line."""
+    if built.overlaps:
+        more = len(built.overlaps) - 1
+        raise SceneError(str(loaded.path), "objects", built.overlaps[0].describe()
+                         + (f"; and {more} more overlap{'s' if more > 1 else ''}" if more else "")
+                         + " (--strict)")
 
 
 def _user_errors() -> tuple:
@@ -430,7 +486,7 @@ def _main(argv: Optional[Sequence[str]]) -> int:
     except SystemExit as e:  # --help, --version
         return int(e.code or 0)
     user_errors = _user_errors()
-    with _logging(args.verbose):
+    with _logging(args.verbose, getattr(args, "strict", False)):
         try:
             return COMMANDS[args.command](args)
         except user_errors as e:

@@ -43,6 +43,20 @@ def _frames(text: str) -> int:
     return n
 
 
+#: Largest picture side in pixels (as render.resolution allows).
+MAX_PIXELS = 16384
+
+
+def _pixels(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number of pixels, got {text!r}") from None
+    if not 1 <= n <= MAX_PIXELS:
+        raise argparse.ArgumentTypeError(f"must be between 1 and {MAX_PIXELS} pixels, got {n}")
+    return n
+
+
 def _export(text: str) -> List[str]:
     names = [w.strip().lower() for w in text.split(",") if w.strip()]
     bad = [w for w in names if w not in EXPORT_FORMATS]
@@ -121,6 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="replace the run already in out/<scene name>/ (without it, a "
                           "folder holding a run is refused)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--strict", action="store_true",
+                     help="refuse a scene whose objects overlap (exit 2) instead of warning")
     run.add_argument("--profile", action="store_true",
                      help="synchronise the device after every solver stage, so the seconds "
                           "per stage in log.jsonl are exact on a GPU (slower)")
@@ -129,6 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
                            help="validate a scene and print its size and time step",
                            description="Load and voxelize SCENE without simulating it.")
     check.add_argument("scene", metavar="SCENE", help="scene YAML file")
+    check.add_argument("--strict", action="store_true",
+                       help="refuse a scene whose objects overlap (exit 2) instead of warning")
 
     render = sub.add_parser("render", parents=[common],
                             help="render a finished run again, without simulating",
@@ -137,7 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("run_dir", metavar="RUN_DIR", help="run folder written by icemelt run")
     render.add_argument("--spp", type=_frames, metavar="N",
                         help="samples per pixel (default: the scene's render.spp)")
-    render.add_argument("--resolution", type=_frames, nargs=2, metavar=("W", "H"),
+    render.add_argument("--resolution", type=_pixels, nargs=2, metavar=("W", "H"),
                         help="picture size in pixels (default: the scene's render.resolution)")
     render.add_argument("--mode", choices=("path", "raster"), default=None,
                         help="path (path tracer) or raster (GGUI preview) (default: the "
@@ -161,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "m surfaces, e emitters, arrows move the first emitter.")
     view.add_argument("scene", nargs="?", metavar="SCENE",
                       help=f"scene YAML file (default: the shipped {default_scene().name})")
-    view.add_argument("--resolution", type=_frames, nargs=2, metavar=("W", "H"),
+    view.add_argument("--resolution", type=_pixels, nargs=2, metavar=("W", "H"),
                       default=None, help="window size in pixels (default: 1280 720)")
     view.add_argument("--offscreen", action="store_true",
                       help="no window: draw --frames N frames into --out DIR/view_NNNNN.png")

@@ -214,12 +214,13 @@ class Run:
         diag = sim.diagnostics()
         stages = sim.timers.reset()
         t_out = time.perf_counter()
+        picture = None
         if (self.formats or self.outputs.active) and sim.frame % self.every == 0:
             arrays = sim.particles.to_numpy()
             if self.formats:
                 self.run_dir.write_particles(sim.frame, arrays, sim.time, self.formats)
                 self.written.last_particles = sim.frame
-            self._write_outputs(sim.frame, arrays)  # frames/NNNNN.png, meshes/
+            picture = self._picture_record(self._write_outputs(sim.frame, arrays))
         ckpt_every = self.scene.output.checkpoint_every
         stopping = stop is not None and stop.requested
         if sim.frame % ckpt_every == 0 or sim.frame == self.n_frames or stopping:
@@ -230,20 +231,32 @@ class Run:
         self.output_wall += now - t_out
         self._log.write(frame_record(
             frame=sim.frame, time=sim.time, dt=sim.dt, steps=steps, total_steps=sim.steps,
-            diagnostics=diag, stages=stages, wall_time=now - t0))
+            diagnostics=diag, stages=stages, wall_time=now - t0, picture=picture))
         self.written.logged = sim.frame
         return steps
 
-    def _write_outputs(self, frame: int, arrays) -> None:
-        """The frame's pictures and meshes; the kernels compiled meanwhile (the first
-        pictures) are counted in output_compile."""
+    def _write_outputs(self, frame: int, arrays) -> list:
+        """The frame's pictures and meshes (returns the files written); the kernels
+        compiled meanwhile (the first pictures) are counted in output_compile."""
         from icemelt import runtime
 
         c0 = runtime.compile_seconds()
         try:
-            self.outputs.write(frame, arrays)
+            return self.outputs.write(frame, arrays)
         finally:
             self.output_compile += runtime.compile_seconds() - c0
+
+    def _picture_record(self, written) -> Optional[dict]:
+        """log.jsonl's ``picture`` entry of a frame whose picture was written: its file,
+        the render mode and, for path tracing, whether it was denoised."""
+        renderer = self.outputs.renderer
+        pngs = [p for p in written if Path(p).suffix == ".png"]
+        if renderer is None or not pngs:
+            return None
+        record = {"file": str(Path(pngs[-1]).relative_to(self.run_dir.root)), "mode": renderer.mode}
+        if renderer.mode == "path":
+            record["denoised"] = bool(renderer.denoised)
+        return record
 
     def run(self, progress: Optional[Callable[[Progress], None]] = None,
             stop: Optional[StopSignals] = None) -> RunResult:

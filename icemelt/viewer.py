@@ -50,6 +50,41 @@ def display_available(env=None, platform: str = sys.platform) -> bool:
     return True
 
 
+def display_problem(env=None, platform: str = sys.platform) -> Optional[str]:
+    """Why no window can be shown here (a phrase), or None when one can: on Linux and
+    BSD a DISPLAY whose X server accepts a connection (GGUI's windows are X11 ones;
+    Wayland sessions provide XWayland)."""
+    env = os.environ if env is None else env
+    if not platform.startswith(("linux", "freebsd", "openbsd")):
+        return None
+    display = env.get("DISPLAY", "")
+    if not display:
+        if env.get("WAYLAND_DISPLAY"):
+            return "a Wayland session without XWayland (DISPLAY is not set)"
+        return "no display (DISPLAY / WAYLAND_DISPLAY not set)"
+    import socket
+
+    host, _, rest = display.rpartition(":")
+    try:
+        number = int(rest.split(".")[0])
+    except ValueError:
+        return f"DISPLAY={display!r} is not an X display name (such as :0)"
+    try:
+        if host in ("", "unix"):
+            path = f"/tmp/.X11-unix/X{number}"
+            with socket.socket(socket.AF_UNIX) as sock:
+                sock.settimeout(5.0)
+                try:
+                    sock.connect(path)
+                except OSError:  # Linux also has the abstract-namespace socket
+                    sock.connect("\0" + path)
+        else:
+            socket.create_connection((host, 6000 + number), timeout=5.0).close()
+    except OSError as e:
+        return f"no X server answers at DISPLAY={display} ({e.strerror or e})"
+    return None
+
+
 def ramp(t: np.ndarray) -> np.ndarray:
     """(N, 3) float32 colours of ``t`` in [0, 1] (clipped): blue, cyan, yellow, red."""
     stops = np.array([[0.10, 0.20, 0.90], [0.10, 0.85, 0.90], [0.95, 0.90, 0.15],

@@ -94,6 +94,18 @@ def _flatten(loaded, path: Path) -> trimesh.Trimesh:
     raise MeshError(f"{path}: file holds a {type(loaded).__name__}, not a triangle mesh")
 
 
+def _check_finite(mesh: trimesh.Trimesh, path: Path) -> None:
+    """Raise MeshError naming the first vertex with a NaN or infinite coordinate."""
+    bad = ~np.isfinite(np.asarray(mesh.vertices, np.float64)).all(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        xyz = ", ".join(f"{c:g}" for c in np.asarray(mesh.vertices)[i])
+        n = int(bad.sum())
+        many = f"{n} vertices have" if n > 1 else "a vertex has"
+        raise MeshError(f"{path}: {many} NaN or infinite coordinates, the first is vertex "
+                        f"{i + 1} of the file (1-based, as OBJ counts): ({xyz})")
+
+
 def load_mesh(path) -> trimesh.Trimesh:
     """Read a triangle mesh file.
 
@@ -113,8 +125,12 @@ def load_mesh(path) -> trimesh.Trimesh:
         raise MeshError(f"{path}: unsupported mesh format '.{ext}' (use {', '.join(SUPPORTED_FORMATS)})")
     _sniff(path, ext)
     try:
-        loaded = trimesh.load(str(path), file_type=ext, process=True)
+        # unprocessed first: trimesh's processing drops NaN vertices with their faces,
+        # which would leave a hole to report instead of the bad coordinates
+        loaded = trimesh.load(str(path), file_type=ext, process=False)
         mesh = _flatten(loaded, path)
+        _check_finite(mesh, path)
+        mesh.process()
     except MeshError:
         raise
     except ImportError as err:  # trimesh's optional helpers: the file is not what it says

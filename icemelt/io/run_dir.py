@@ -24,7 +24,7 @@ import math
 import os
 import re
 from pathlib import Path
-from typing import Dict, Iterable, List, Mapping
+from typing import Dict, Iterable, List, Mapping, Optional
 
 import numpy as np
 
@@ -189,14 +189,17 @@ def _jsonable(value):
 
 
 def frame_record(*, frame: int, time: float, dt: float, steps: int, total_steps: int,
-                 diagnostics: Mapping, stages: Mapping[str, float], wall_time: float) -> Dict:
+                 diagnostics: Mapping, stages: Mapping[str, float], wall_time: float,
+                 picture: Optional[Mapping] = None) -> Dict:
     """One ``log.jsonl`` line.
 
     Keys: frame (-), time (s, simulated), dt (s, the adaptive step at frame end),
     steps (this frame), total_steps, counts {kind: n}, mass {kind: kg}, total_mass (kg,
     water + ice + air), kinetic_energy (J), then every other diagnostic of the solver
     (thermal_energy J, mean_temperature {kind: degC}, melted_fraction -, ...), stages
-    {stage: s wall time this frame}, wall_time (s, the whole frame including output).
+    {stage: s wall time this frame}, wall_time (s, the whole frame including output),
+    and for a frame whose picture was written, picture {file, mode, denoised} (denoised
+    false when render.denoise is on but the denoiser could not be used).
     """
     record = {
         "frame": frame, "time": time, "dt": dt, "steps": steps, "total_steps": total_steps,
@@ -205,6 +208,8 @@ def frame_record(*, frame: int, time: float, dt: float, steps: int, total_steps:
     }
     record.update({k: v for k, v in diagnostics.items() if k not in record})
     record.update({"stages": dict(stages), "wall_time": wall_time})
+    if picture is not None:
+        record["picture"] = dict(picture)
     return _jsonable(record)
 
 

@@ -23,7 +23,7 @@ from typing import Callable, List, Optional, Sequence
 
 from icemelt.render.frames import (
     FRAMES_DIR, FrameRenderer, RenderError, RerenderResult, _read_npz, frame_png, load_run,
-    run_video, write_png)
+    output_folder, run_video, write_png)
 
 log = logging.getLogger(__name__)
 
@@ -41,12 +41,57 @@ def parse_cluster(text: str) -> Optional[str]:
     raise RenderError(f"--cluster {text!r}: give {CLUSTER_HELP}")
 
 
+#: Seconds to wait for a Ray Client address to accept a connection.
+CONNECT_TIMEOUT_S = 10.0
+
+
 def _ray():
     try:
-        import ray
+        import ray  # optional: the cluster extra
     except ImportError as err:
         raise RenderError(f"--cluster needs Ray (pip install icemelt[cluster]): {err}") from None
     return ray
+
+
+def _check_reachable(address: str) -> None:
+    """Raise RenderError at once when nothing listens at a ``ray://HOST:PORT`` address
+    (Ray Client itself waits 30 s and more before it gives up)."""
+    import socket
+
+    host, _, port = address[len("ray://"):].rpartition(":")
+    try:
+        port_n = int(port)
+    except ValueError:
+        raise RenderError(f"--cluster {address!r}: give ray://HOST:PORT with a port number") from None
+    try:
+        with socket.create_connection((host.strip("[]") or "localhost", port_n),
+                                      timeout=CONNECT_TIMEOUT_S):
+            pass
+    except OSError as e:
+        raise RenderError(f"--cluster {address}: nothing answers there "
+                          f"({e.strerror or e}); is the Ray head running, with its client "
+                          f"port open?") from None
+
+
+def _connect(ray, address: Optional[str]) -> None:
+    """ray.init for the driver: a new local cluster or RAY_ADDRESS (address None), or
+    the Ray Client ``address``; raises RenderError in one line when it cannot."""
+    kw = {"include_dashboard": False, "log_to_driver": False}
+    if address is None:
+        kw["runtime_env"] = _local_runtime_env()
+    else:
+        _check_reachable(address)
+        kw["address"] = address
+    try:
+        ray.init(**kw)
+    except ValueError as e:
+        if "ray[client]" in str(e):
+            raise RenderError(f"--cluster {address}: Ray Client is not installed; pip install "
+                              f"'icemelt[cluster]' (or 'ray[client]')") from None
+        raise
+    except ConnectionError as e:
+        raise RenderError(f"--cluster {address}: could not connect to Ray "
+                          f"({' '.join(str(e).split())})") from None
 
 
 class FrameWorker:
@@ -92,6 +137,7 @@ def render_on_cluster(run_root, address: Optional[str] = None, *, mode: Optional
     open)."""
     ray = _ray()
     loaded, frames = load_run(run_root)
+    output_folder(run_root, FRAMES_DIR)
     scene = loaded.scene
     if mode is None:
         mode = scene.render.mode if scene.render.mode != "none" else "path"
@@ -100,12 +146,7 @@ def render_on_cluster(run_root, address: Optional[str] = None, *, mode: Optional
     meshes = object_meshes(loaded)
     own = not ray.is_initialized()
     if own:
-        kw = {"include_dashboard": False, "log_to_driver": False}
-        if address is None:
-            kw["runtime_env"] = _local_runtime_env()
-        else:
-            kw["address"] = address
-        ray.init(**kw)
+        _connect(ray, address)
     try:
         n_cpu = int(ray.cluster_resources().get("CPU", 1))
         n = max(1, min(workers or n_cpu, len(frames)))

@@ -45,6 +45,16 @@ class RenderError(ValueError):
 # ------------------------------------------------------------------------ files
 
 
+def output_folder(run_root, name: str) -> Path:
+    """``run_root/name`` (frames, meshes) made as a folder; raises RenderError when a
+    file of that name is in the way (nothing is written then)."""
+    folder = Path(run_root) / name
+    if folder.exists() and not folder.is_dir():
+        raise RenderError(f"{folder} is a file, but pictures and meshes go into a folder of "
+                          f"that name; move or delete the file")
+    return folder
+
+
 def frame_png(run_root, frame: int) -> Path:
     return Path(run_root) / FRAMES_DIR / f"{int(frame):05d}.png"
 
@@ -182,6 +192,27 @@ def with_overrides(render, spp: Optional[int] = None,
         raise RenderError(f"render.{where}: {e['msg']}") from None
 
 
+def check_picture_memory(resolution: Sequence[int], mode: str) -> int:
+    """Host bytes the pictures of ``resolution`` (w, h) need in ``mode``; raises
+    RenderError before anything is allocated when that is more than 90 % of the memory
+    the system has available. Samples per pixel need no memory (they accumulate)."""
+    from icemelt.limits import PATH_TRACER_BYTES, PIXEL_BYTES, available_memory_bytes, gib
+
+    w, h = (int(v) for v in resolution)
+    need = (PIXEL_BYTES * w * h + PATH_TRACER_BYTES if mode == "path"
+            else RASTER_PIXEL_BYTES * w * h)
+    have = available_memory_bytes()
+    if have and need > 0.9 * have:
+        raise RenderError(f"a {w} x {h} picture needs about {gib(need)} GiB to render ({mode}), "
+                          f"but only {have / 2**30:.1f} GiB is available; use a smaller "
+                          f"--resolution or render.resolution")
+    return need
+
+
+#: Host bytes per pixel of a raster preview: GGUI's image, its copy, the 8-bit picture.
+RASTER_PIXEL_BYTES = 4 * 4 + 3
+
+
 # ---------------------------------------------------------------------- frames
 
 
@@ -198,6 +229,7 @@ class FrameRenderer:
         self.scene = loaded.scene
         self.mode = mode
         self.settings = with_overrides(self.scene.render, spp, resolution)
+        check_picture_memory(self.settings.resolution, mode)
         bounds = domain_bounds(self.scene)
         self._surfaces_by_kind = None
         self._oidn = None
@@ -213,6 +245,9 @@ class FrameRenderer:
                 raise RenderError(str(err)) from None
             self._static = static_meshes(loaded, meshes)
             self.last_build = None
+            self.denoised = bool(self.settings.denoise)
+            if self.denoised:
+                self._start_denoiser()
         else:
             from icemelt.render.raster import Rasterizer
 
@@ -251,27 +286,35 @@ class FrameRenderer:
         t2 = time.perf_counter()
         hdr = self.tracer.render()
         t3 = time.perf_counter()
-        if self.settings.denoise:
+        if self.denoised:
             from icemelt.render.denoise import DenoiseUnavailable
 
             try:
-                hdr = self._denoiser()(hdr, *self.tracer.features())
-            except DenoiseUnavailable as err:
-                raise RenderError(str(err)) from None
+                hdr = self._oidn(hdr, *self.tracer.features())
+            except DenoiseUnavailable as err:  # the filter failed on this device
+                self.denoised = False
+                log.warning("pictures from here on are not denoised: %s",
+                            " ".join(str(err).split()))
         t4 = time.perf_counter()
         self.last_times = {"surfaces": t1 - t0, "bvh": t2 - t1, "trace": t3 - t2,
                            "denoise": t4 - t3}
         return hdr
 
-    def _denoiser(self):
-        if self._oidn is None:
-            from icemelt import runtime
-            from icemelt.render.denoise import Denoiser
+    def _start_denoiser(self) -> None:
+        """The OIDN filters for ``render.denoise``; when OIDN cannot be had (pyoidn
+        fails to import, no device), the pictures are made without denoising
+        (``denoised`` False, recorded in log.jsonl) after one warning."""
+        from icemelt import runtime
+        from icemelt.render.denoise import Denoiser, DenoiseUnavailable
 
-            info = runtime.current()
+        info = runtime.current()
+        try:
             self._oidn = Denoiser(info.arch if info is not None else None,
                                   quality=self.settings.denoise_quality)
-        return self._oidn
+        except DenoiseUnavailable as err:
+            self.denoised = False
+            log.warning("pictures are not denoised: %s (render.denoise: false silences this)",
+                        " ".join(str(err).split()))
 
 
 
@@ -358,8 +401,9 @@ def rerender_run(run_root, *, mode: Optional[str] = None, spp: Optional[int] = N
         mode = scene.render.mode if scene.render.mode != "none" else "path"
     for _, npz in frames:  # every file readable before any picture is replaced
         _read_npz(npz)
-    renderer = FrameRenderer(loaded, mode, spp=spp, resolution=resolution)
     root = Path(run_root)
+    output_folder(root, FRAMES_DIR)
+    renderer = FrameRenderer(loaded, mode, spp=spp, resolution=resolution)
     (root / FRAMES_DIR).mkdir(parents=True, exist_ok=True)
     pngs = []
     for frame, npz in frames:

@@ -4,9 +4,10 @@ files for other tools (handed in by the run loop), in the run folder's layout
 from pathlib import Path
 from typing import Iterable, List, Optional, Sequence
 
-from icemelt.render.frames import (MESH_FORMATS, RENDER_MODES, SURFACE_KINDS, VIDEO_FILE,
-                                   FrameRenderer, RenderError, _mesh_io, _surfaces_api,
-                                   frame_png, write_png, write_video)
+from icemelt.render.frames import (FRAMES_DIR, MESH_FORMATS, MESHES_DIR, RENDER_MODES,
+                                   SURFACE_KINDS, VIDEO_FILE, FrameRenderer, RenderError,
+                                   _mesh_io, _surfaces_api, frame_png, output_folder, write_png,
+                                   write_video)
 
 
 class _NoInterop:
@@ -33,6 +34,8 @@ class FrameOutputs:
         if render not in RENDER_MODES:
             raise RenderError(f"unknown render mode {render!r}; choose {', '.join(RENDER_MODES)}")
         self.root = Path(run_root)
+        if render != "none":
+            output_folder(self.root, FRAMES_DIR)
         self.mesh_formats = list(dict.fromkeys(mesh_formats))
         bad = [f for f in self.mesh_formats if f not in MESH_FORMATS]
         if bad:
@@ -43,6 +46,7 @@ class FrameOutputs:
             meshes=model.object_meshes if model is not None else None)
         self.interop = interop if interop is not None else _NoInterop()
         if self.mesh_formats:
+            output_folder(self.root, MESHES_DIR)
             self._mesh_path, self._write_mesh = _mesh_io()
         if self.mesh_formats or self.interop.needs_surfaces:
             self._surfaces_by_kind = _surfaces_api()

@@ -47,9 +47,25 @@ def vulkan_available(timeout: float = 120.0) -> Tuple[bool, str]:
     except (OSError, subprocess.TimeoutExpired) as err:
         return False, f"GGUI probe failed: {err}"
     if r.returncode != 0:
-        tail = " ".join((r.stderr or r.stdout).split())[-300:]
-        return False, f"no Vulkan device for GGUI (probe exit {r.returncode}): {tail}"
+        return False, (f"no Vulkan device for GGUI ({_last_error(r.stderr or r.stdout)}); "
+                       f"{VULKAN_HINT}")
     return True, ""
+
+
+#: How to get a Vulkan device where there is none.
+VULKAN_HINT = ("install a Vulkan driver: the GPU's own, or Mesa's software one on any CPU "
+               "(Debian/Ubuntu: apt install mesa-vulkan-drivers)")
+
+
+def _last_error(text: str) -> str:
+    """The exception line of a child's traceback ("RuntimeError: ..."), else its last
+    line, on one line."""
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    for line in reversed(lines):
+        head = line.split(":", 1)[0]
+        if head.endswith(("Error", "Exception")) and " " not in head:
+            return line[:200]
+    return lines[-1][:200] if lines else "no output"
 
 
 class Rasterizer:

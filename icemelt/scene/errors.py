@@ -146,7 +146,7 @@ def _show(value: Any) -> str:
     if isinstance(value, (list, tuple)):
         if len(value) <= 6 and all(v is None or isinstance(v, (bool, int, float)) for v in value):
             return "[" + ", ".join(_show(v) for v in value) + "]"
-        return f"a list of {len(value)} items"
+        return f"a list of {len(value)} item{'s' if len(value) != 1 else ''}"
     if isinstance(value, dict):
         return "a mapping"
     return type(value).__name__

@@ -11,6 +11,7 @@ key given twice in one mapping is an error instead of silently keeping the last.
 """
 from __future__ import annotations
 
+import errno
 import logging
 import os
 import re
@@ -53,9 +54,13 @@ class LoadedScene:
     name: str
 
     def resolve(self, rel: str) -> Path:
-        """Absolute path for a path written in the scene (relative to ``base_dir``)."""
+        """Absolute path for a path written in the scene (relative to ``base_dir``);
+        raises OSError (ELOOP) for a symbolic link that leads to itself."""
         p = Path(rel).expanduser()
-        return (p if p.is_absolute() else self.base_dir / p).resolve()
+        try:
+            return (p if p.is_absolute() else self.base_dir / p).resolve()
+        except RuntimeError as e:  # Path.resolve raises RuntimeError on loops before 3.13
+            raise OSError(errno.ELOOP, "symbolic link loop", str(p)) from e
 
     def mesh_paths(self) -> List[Optional[Path]]:
         """Resolved mesh path per object, in order; None for primitives."""
@@ -170,10 +175,20 @@ def _read_text(path: Path, file: str) -> str:
 
 
 def _check_meshes(loaded: LoadedScene, file: str) -> None:
-    for i, p in enumerate(loaded.mesh_paths()):
-        if p is None:
+    for i, obj in enumerate(loaded.scene.objects):
+        if obj.mesh is None:
             continue
         key = f"objects[{i}].mesh"
+        try:
+            p = loaded.resolve(obj.mesh)
+            p.stat()
+        except FileNotFoundError:
+            pass  # reported below, with the resolved path
+        except OSError as e:
+            if e.errno == errno.ELOOP:
+                raise SceneError(file, key, f"is a symbolic link that leads back to itself "
+                                            f"(a link loop): {obj.mesh}") from None
+            raise SceneError(file, key, f"cannot be read: {e.strerror or e}: {obj.mesh}") from None
         if p.is_dir():
             raise SceneError(file, key, f"is a directory, not a mesh file: {p}")
         if not p.exists():

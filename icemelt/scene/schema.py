@@ -47,7 +47,7 @@ class Time(Strict):
     """Simulated time, output rate and time-step control."""
 
     duration: Optional[Annotated[StrictFloat, Field(gt=0, le=MAX_DURATION, allow_inf_nan=False)]] = Field(None, description="simulated time (s), at most 1e6 s and 1000000 frames at fps; default 2 s when frames is not given")
-    frames: Optional[Annotated[StrictInt, Field(ge=1, le=1_000_000)]] = Field(None, description="number of output frames (a whole number); overrides duration")
+    frames: Optional[Annotated[StrictInt, Field(ge=1, le=1_000_000)]] = Field(None, description="number of output frames (a whole number); overrides duration; frames / fps at most 1e6 s")
     fps: Annotated[StrictFloat, Field(gt=0, le=10_000)] = Field(30.0, description="output frames per simulated second (1/s)")
     cfl: Annotated[StrictFloat, Field(gt=0, le=1.0)] = Field(0.4, description="Courant number for the acoustic/velocity limit (-)")
     max_dt: Positive(MAX_DURATION) = Field(2e-3, description="largest time step allowed (s)")
@@ -61,6 +61,11 @@ class Time(Strict):
         if self.frames is None and self.duration is not None and self.duration * self.fps > 1_000_000.5:
             raise ValueError(f"time.duration * time.fps gives {self.duration * self.fps:.3g} "
                              f"frames, at most 1000000")
+        # the cap holds whichever keys set the duration (frames and fps, or the default)
+        if self.n_frames / self.fps > MAX_DURATION * (1 + 1e-12):
+            raise ValueError(f"{self.n_frames} frames at time.fps {self.fps:g} are "
+                             f"{self.n_frames / self.fps:.3g} s of simulated time, at most "
+                             f"{MAX_DURATION:g} s; raise time.fps or give fewer frames")
         return self
 
     @property

@@ -110,17 +110,35 @@ class Emitter(Strict):
         0.05, description="time constant of the drive toward temperature and push velocity (s)")
     velocity: Vec3 = Field((0.0, 0.0, 0.0), description="push velocity given to air in the region (m/s); components at most 1e4 in magnitude")
     schedule: List[Tuple[StrictFloat, StrictFloat]] = Field(
-        default_factory=list, description="on intervals [[t_on, t_off], ...] (s); empty = always on")
+        default_factory=list, description="on intervals [[t_on, t_off], ...] (s), each with "
+        "t_off > t_on >= 0, in time order and not overlapping; empty = always on")
 
     _f = field_validator("velocity")(bounded3(MAX_SPEED))
+
+    @field_validator("schedule")
+    @classmethod
+    def _intervals(cls, schedule):
+        """Refused rather than merged: an interval out of order or overlapping another
+        is most likely a typing error, whose intent cannot be guessed."""
+        for i, (on, off) in enumerate(schedule):
+            if not (math.isfinite(on) and math.isfinite(off) and off > on):
+                raise ValueError(f"interval {i} [{on:g}, {off:g}]: give [t_on, t_off] with "
+                                 f"t_off > t_on")
+            if on < 0:
+                raise ValueError(f"interval {i} [{on:g}, {off:g}] starts before the run "
+                                 f"(t = 0)")
+            if i > 0 and on < schedule[i - 1][1]:
+                prev = schedule[i - 1]
+                how = "overlaps" if on > prev[0] else "comes before"
+                raise ValueError(f"interval {i} [{on:g}, {off:g}] {how} interval {i - 1} "
+                                 f"[{prev[0]:g}, {prev[1]:g}]; give the intervals in time "
+                                 f"order, not overlapping (join overlapping ones)")
+        return schedule
 
     @model_validator(mode="after")
     def _source(self):
         if (self.temperature is None) == (self.power is None):
             raise ValueError("give exactly one of 'temperature' or 'power'")
-        for on, off in self.schedule:
-            if not (math.isfinite(on) and math.isfinite(off) and off > on):
-                raise ValueError("schedule intervals must be [t_on, t_off] with t_off > t_on")
         return self
 
     def active(self, t: float) -> bool:

@@ -13,6 +13,7 @@ import taichi as ti
 import trimesh
 
 from icemelt import cli
+from icemelt.io import read_log
 from icemelt.render.pathtracer import (
     LBVH, PathTracer, aces, camera_frame, filmic, read_radiance_hdr, srgb_decode, srgb_encode,
     to_srgb8, tone_map)
@@ -517,6 +518,8 @@ def test_cli_run_render_path_then_render_again(tmp_path, capsys):
     assert first.shape == (48, 64, 3) and first.dtype == np.uint8
     assert (run / "video.mp4").stat().st_size > 0
     assert "mode: path" in (run / "scene.yaml").read_text()
+    assert [r["picture"] for r in read_log(run / "log.jsonl")] == [
+        {"file": f"frames/0000{f}.png", "mode": "path", "denoised": True} for f in (1, 2)]
     for kind in ("ice", "water"):
         for fmt in ("ply", "obj"):
             mesh = trimesh.load(run / "meshes" / f"{kind}_00002.{fmt}", force="mesh")

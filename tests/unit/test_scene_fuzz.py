@@ -1,10 +1,13 @@
 """Property-based fuzzing of ``icemelt check`` (Hypothesis).
 
 Scene documents are drawn from the schema's shape (tiny domains, coarse spacing),
-valid first and then mutated: values replaced by wrong types, out-of-range or
-non-finite numbers and odd strings, keys removed, unknown keys added. Every
-outcome must be exit 0, or exit 2 with exactly one ``icemelt: error:`` line (next
-to warnings at most), never an exception or another exit code.
+valid first (objects that overlap each other, emitters with schedules among them)
+and then mutated: values replaced by wrong types, out-of-range or non-finite numbers
+and odd strings, keys removed, unknown keys added, schedules put out of order. A
+valid scene must exit 0 (warnings allowed, such as for overlapping objects); every
+other outcome must be exit 0, or exit 2 with exactly one ``icemelt: error:`` line
+(next to warnings at most), never an exception or another exit code; a schedule out
+of order or overlapping must be exit 2, naming ``schedule``.
 
 The example budget is fixed and derandomized, so the test is reproducible and stays
 well under a minute; the memory guard is told the machine has 64 MiB, so a mutation
@@ -69,6 +72,17 @@ def _water_block(draw):
 
 
 @st.composite
+def _schedule(draw):
+    """On intervals in time order, not overlapping (they may touch), from t >= 0."""
+    t, out = draw(st.floats(0.0, 0.05)), []
+    for _ in range(draw(st.integers(0, 3))):
+        on = t + draw(st.sampled_from([0.0, 0.01, 0.02]))
+        t = on + draw(st.floats(0.005, 0.05))
+        out.append([on, t])
+    return out
+
+
+@st.composite
 def _emitter(draw):
     if draw(st.booleans()):
         lo, hi = draw(_box())
@@ -76,7 +90,18 @@ def _emitter(draw):
     else:
         region = {"type": "sphere", "center": draw(_vec(_pos)), "radius": draw(_small)}
     drive = {"temperature": draw(_temp)} if draw(st.booleans()) else {"power": 10.0}
-    return {"region": region, **drive}
+    return {"region": region, **drive, "schedule": draw(_schedule())}
+
+
+@st.composite
+def _objects(draw):
+    """Up to two objects, and sometimes a third of another kind on top of the first."""
+    objects = draw(st.lists(_object(), max_size=2))
+    if objects and draw(st.booleans()):
+        other = dict(objects[0], kind=draw(st.sampled_from(["ice", "water", "solid", "air"])),
+                     primitive=draw(_primitive))
+        objects.append(other)
+    return objects
 
 
 @st.composite
@@ -86,7 +111,7 @@ def valid_scenes(draw) -> dict:
         "domain": {"lo": [0.0, 0.0, 0.0], "hi": [_L, _L, _L]},
         "spacing": draw(st.sampled_from([0.04, 0.06])),
         "time": {"frames": draw(st.integers(1, 3)), "fps": 30.0},
-        "objects": draw(st.lists(_object(), max_size=2)),
+        "objects": draw(_objects()),
         "water_blocks": draw(st.lists(_water_block(), max_size=2)),
         "emitters": draw(st.lists(_emitter(), max_size=1)),
         "air": {"enabled": draw(st.booleans())},
@@ -146,7 +171,24 @@ def mutated_scenes(draw) -> dict:
 # ------------------------------------------------------------------ the property
 
 
-def _check(doc) -> None:
+@st.composite
+def bad_schedules(draw) -> dict:
+    """A valid scene whose emitter's schedule has two intervals out of order or
+    overlapping (or one starting before 0)."""
+    doc = draw(valid_scenes())
+    emitter = draw(_emitter())
+    a = draw(st.floats(0.0, 1.0))
+    b = a + draw(st.floats(0.01, 1.0))
+    emitter["schedule"] = draw(st.sampled_from([
+        [[b, b + 0.5], [a, b]],                 # out of order
+        [[a, b], [(a + b) / 2, b + 1.0]],       # overlapping
+        [[-b, a]],                              # before the run
+    ]))
+    doc["emitters"] = [emitter]
+    return doc
+
+
+def _check(doc, expect=None) -> list:
     text = yaml.safe_dump(doc, allow_unicode=False, sort_keys=False)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "fuzz.yaml"
@@ -158,8 +200,11 @@ def _check(doc) -> None:
     errors = [ln for ln in lines if ln.startswith("icemelt: error: ")]
     others = [ln for ln in lines if not ln.startswith(("icemelt: error: ", "icemelt: WARNING: "))]
     assert rc in (0, 2), (rc, err.getvalue(), text)
+    if expect is not None:
+        assert rc == expect, (rc, err.getvalue(), text)
     assert not others, (err.getvalue(), text)
     assert len(errors) == (1 if rc == 2 else 0), (err.getvalue(), text)
+    return errors
 
 
 _SETTINGS = dict(derandomize=True, deadline=None, database=None,
@@ -177,7 +222,14 @@ def _small_machine(monkeypatch):
 @settings(max_examples=VALID_EXAMPLES, **_SETTINGS)
 @given(valid_scenes())
 def test_valid_scenes_check_cleanly(doc):
-    _check(doc)
+    _check(doc, expect=0)
+
+
+@settings(max_examples=30, **_SETTINGS)
+@given(bad_schedules())
+def test_schedules_out_of_order_exit_2_naming_the_schedule(doc):
+    errors = _check(doc, expect=2)
+    assert "emitters[0].schedule" in errors[0], errors
 
 
 @settings(max_examples=MUTATED_EXAMPLES, **_SETTINGS)

@@ -134,7 +134,8 @@ def test_view_without_display_exits_2(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr("sys.platform", "linux")
     assert cli.main(["view", str(_scene(tmp_path))]) == 2
     err = capsys.readouterr().err
-    assert len(err.splitlines()) == 1 and err.startswith("icemelt: error: no display")
+    assert len(err.splitlines()) == 1 and err.startswith("icemelt: error: icemelt view needs a "
+                                                         "window and finds no display")
     assert "icemelt run --render raster" in err
 
 
