@@ -82,14 +82,20 @@ class Overlap:
     """Two sources of particles that claim the same lattice points: ``loser`` (a
     source of ``of`` points) gives ``lost`` of them to ``winner``, which keeps all of
     its own (solids win over ice, water objects, air objects and water blocks, in that
-    order). Each is logged as a warning on the ``icemelt.overlaps`` logger."""
+    order). Two objects overlapping is logged as a warning on the ``icemelt.overlaps``
+    logger; an object in a water block (the way to put ice in a pool: it displaces
+    the water) only at INFO."""
 
     winner: str
     loser: str
     lost: int
     of: int
+    in_water_block: bool = False  # the loser is a water block
 
     def describe(self) -> str:
+        if self.in_water_block:
+            return (f"{self.winner} displaces {self.lost} of the {self.of} particles of "
+                    f"{self.loser}")
         return (f"{self.loser} overlaps {self.winner}: {self.loser} loses {self.lost} of its "
                 f"{self.of} particles there, {self.winner} none (solids win over ice, water "
                 f"objects, air objects and water blocks)")
@@ -334,9 +340,11 @@ def build_particles(loaded, mass_volume: float, wall_layers: int, meshes=None) -
         free = had < 0
         if not free.all():
             for winner, lost in zip(*np.unique(had[~free], return_counts=True)):
-                overlaps.append(Overlap(winner=names[int(winner)], loser=names[oid],
-                                        lost=int(lost), of=int(len(idx))))
-                logging.getLogger(OVERLAP_LOGGER).warning("%s", overlaps[-1].describe())
+                ov = Overlap(winner=names[int(winner)], loser=names[oid], lost=int(lost),
+                             of=int(len(idx)), in_water_block=oid >= len(scene.objects))
+                overlaps.append(ov)
+                logging.getLogger(OVERLAP_LOGGER).log(
+                    logging.INFO if ov.in_water_block else logging.WARNING, "%s", ov.describe())
         idx = idx[free]
         owner[idx[:, 0], idx[:, 1], idx[:, 2]] = oid
         parts.append((idx, kind, oid, vel, temp, flags))

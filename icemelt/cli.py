@@ -84,6 +84,9 @@ def cmd_check(args) -> int:
     for kind in list(KIND_NAMES) + ["wall"]:
         out.append(f"  {kind:<6} {counts.get(kind, 0):>10d}")
     out.append(f"  {'total':<6} {p.built.n:>10d}")
+    if p.built.overlaps:
+        out.append("overlaps:")
+        out += [f"  {ov.describe()}" for ov in p.built.overlaps]
     out += [
         f"spacing: {p.params.spacing:.6g} m",
         f"h: {p.params.h:.6g} m (kernel support)",
@@ -435,10 +438,12 @@ def _logging(verbose: bool, strict: bool = False):
 
 
 def _refuse_overlaps(loaded, built) -> None:
-    """``--strict``: the first overlap of objects as the run's one error line."""
-    if built.overlaps:
-        more = len(built.overlaps) - 1
-        raise SceneError(str(loaded.path), "objects", built.overlaps[0].describe()
+    """``--strict``: the first overlap of two objects as the one error line (objects
+    in water blocks are what water blocks are for)."""
+    bad = [ov for ov in built.overlaps if not ov.in_water_block]
+    if bad:
+        more = len(bad) - 1
+        raise SceneError(str(loaded.path), "objects", bad[0].describe()
                          + (f"; and {more} more overlap{'s' if more > 1 else ''}" if more else "")
                          + " (--strict)")
 

@@ -211,29 +211,33 @@ water_blocks:""")
 
 
 def test_overlapping_objects_are_reported_with_what_each_lost(tmp_path, capsys):
-    """Bug: an ice object overlapping a solid lost 48 of 64 particles without a word."""
+    """Bug: an ice object overlapping a solid lost 48 of 64 particles without a word.
+    Two objects overlapping is a warning (and an error with --strict); an object in a
+    water block displaces its water, which is what water blocks are for: check lists
+    it, run says nothing of it."""
     scene = _scene(tmp_path, OVERLAP)
     assert cli.main(["check", str(scene)]) == 0
     out, err = capsys.readouterr()
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert lines == ["icemelt: WARNING: cube overlaps plate: cube loses 18 of its 27 particles "
-                     "there, plate none (solids win over ice, water objects, air objects and "
-                     "water blocks)",
-                     # the water block's x, z in {0.02, 0.06}: 20 points, 3 of them the
-                     # plate's (which took them before the cube could)
-                     "icemelt: WARNING: water_block0 overlaps plate: water_block0 loses 3 of "
-                     "its 20 particles there, plate none (solids win over ice, water objects, "
-                     "air objects and water blocks)"], err
+    warning = ("cube overlaps plate: cube loses 18 of its 27 particles there, plate none "
+               "(solids win over ice, water objects, air objects and water blocks)")
+    assert [line for line in err.splitlines() if line.strip()] == [f"icemelt: WARNING: {warning}"]
+    # the water block's x, z in {0.02, 0.06}: 20 points, 3 of them in the plate (which
+    # took them before the cube could)
+    assert f"overlaps:\n  {warning}\n  plate displaces 3 of the 20 particles of water_block0\n" in out
     assert re.search(r"^  ice +9$", out, re.M), out
     assert cli.main(["run", str(scene), "--out", str(tmp_path / "o"), "-q", "--frames", "1"]) == 0
-    assert capsys.readouterr().err.count("overlaps") == 2
+    assert capsys.readouterr().err == f"icemelt: WARNING: {warning}\n"
     for cmd in (["check", str(scene), "--strict"],
                 ["run", str(scene), "--out", str(tmp_path / "strict"), "-q", "--strict"]):
         assert cli.main(cmd) == 2
-        line = _one_error_line(capsys.readouterr().err)
-        assert "objects: cube overlaps plate: cube loses 18 of its 27" in line
-        assert "and 1 more overlap (--strict)" in line
+        assert _one_error_line(capsys.readouterr().err).endswith(f"objects: {warning} (--strict)")
     assert not (tmp_path / "strict").exists()
+    # an ice cube in a pool and nothing else: no warning, even with --strict
+    pool = _scene(tmp_path, OVERLAP.replace(
+        "  - {name: plate, kind: solid, primitive: {type: box, size: [0.07, 0.15, 0.15]}, "
+        "position: [0.09, 0.1, 0.1]}\n", ""), "pool.yaml")
+    assert cli.main(["check", str(pool), "--strict"]) == 0
+    assert capsys.readouterr().err == ""
 
 
 # ------------------------------------------------------------- emitter schedules
