@@ -4,9 +4,9 @@
 :class:`~icemelt.io.RunDir`. ``icemelt run`` calls :meth:`Run.run`; the viewer calls
 :meth:`Run.advance` once per drawn frame (with no run folder). Per frame it writes, in
 this order: the particle files and pictures of the frame (every ``output.every``
-frames), the checkpoint (every ``output.checkpoint_every`` frames, at the end and when
-stopped), then the frame's line in log.jsonl, so the log never names a frame whose
-files are missing.
+frames), the frame's line in log.jsonl, so the log never names a frame whose files
+are missing, then the checkpoint (every ``output.checkpoint_every`` frames, at the
+end and when stopped), from which a resume drops the log lines after it.
 
 Signals (:class:`StopSignals`): a first SIGINT (Ctrl-C), SIGTERM or SIGHUP asks the
 run to stop after the frame in progress; it then saves a checkpoint and returns
@@ -221,18 +221,21 @@ class Run:
                 self.run_dir.write_particles(sim.frame, arrays, sim.time, self.formats)
                 self.written.last_particles = sim.frame
             picture = self._picture_record(self._write_outputs(sim.frame, arrays))
+        now = time.perf_counter()
+        stages["output"] = now - t_out
+        self._log.write(frame_record(
+            frame=sim.frame, time=sim.time, dt=sim.dt, steps=steps, total_steps=sim.steps,
+            diagnostics=diag, stages=stages, wall_time=now - t0, picture=picture))
+        self.written.logged = sim.frame
+        # The checkpoint last: a resume starts from it and drops the log lines after
+        # it, so a write that fails at any point of this frame (its files, its log
+        # line, the checkpoint) leaves a folder that resumes into the same log.
         ckpt_every = self.scene.output.checkpoint_every
         stopping = stop is not None and stop.requested
         if sim.frame % ckpt_every == 0 or sim.frame == self.n_frames or stopping:
             write_checkpoint(self.run_dir.checkpoint, sim.state_dict())
             self.written.checkpoint_frame = sim.frame
-        now = time.perf_counter()
-        stages["output"] = now - t_out
-        self.output_wall += now - t_out
-        self._log.write(frame_record(
-            frame=sim.frame, time=sim.time, dt=sim.dt, steps=steps, total_steps=sim.steps,
-            diagnostics=diag, stages=stages, wall_time=now - t0, picture=picture))
-        self.written.logged = sim.frame
+        self.output_wall += time.perf_counter() - t_out
         return steps
 
     def _write_outputs(self, frame: int, arrays) -> list:

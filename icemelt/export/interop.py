@@ -16,6 +16,8 @@ from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from icemelt.io.atomic import named_errors
+
 log = logging.getLogger(__name__)
 
 #: Export names of the formats for other tools.
@@ -99,7 +101,8 @@ class InteropExports:
         self._open()
         out = []
         if self.usd is not None:
-            out.append(self.usd.write_frame(frame, arrays, surfaces))
+            with named_errors(self.usd.path):
+                out.append(self.usd.write_frame(frame, arrays, surfaces))
         if self.vtk is not None:
             out.append(self.vtk.write_frame(frame, arrays))
         return out

@@ -28,6 +28,7 @@ Reopening it with ``resume_frame`` drops the samples after that frame and append
 """
 from __future__ import annotations
 
+import errno
 import logging
 import re
 from pathlib import Path
@@ -123,7 +124,18 @@ class UsdStageWriter:
         self.frames = sorted(self._written_frames())
         self._write_static(solids)
         self._set_range()
-        self.stage.GetRootLayer().Save()
+        self._save()
+
+    def _save(self) -> None:
+        """Write the stage to run.usdc; a failure (a full disk, a read-only folder) is
+        an OSError naming the file, as for every other file of a run."""
+        try:
+            ok = self.stage.GetRootLayer().Save()
+        except Exception as e:  # pxr raises Tf.ErrorException with USD's message
+            raise OSError(errno.EIO, f"USD could not save the stage ({' '.join(str(e).split())[:200]})",
+                          str(self.path)) from None
+        if not ok:
+            raise OSError(errno.EIO, "USD could not save the stage", str(self.path))
 
     # ------------------------------------------------------------ time codes
 
@@ -343,6 +355,6 @@ class UsdStageWriter:
         if int(frame) not in self.frames:
             self.frames = sorted(self.frames + [int(frame)])
         self._set_range()
-        self.stage.GetRootLayer().Save()
+        self._save()
         return self.path
 

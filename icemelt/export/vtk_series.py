@@ -14,8 +14,8 @@ XML writer, imported only when this format is asked for.
 """
 from __future__ import annotations
 
+import errno
 import logging
-import os
 import re
 from pathlib import Path
 from typing import List, Mapping, Optional, Tuple
@@ -24,6 +24,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from icemelt.export.interop import ExportError
+from icemelt.io.atomic import atomic_file, atomic_write
 
 log = logging.getLogger(__name__)
 
@@ -84,20 +85,17 @@ def write_vtp(path, arrays: Mapping[str, np.ndarray]) -> Path:
         poly.GetPointData().AddArray(arr)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.vtp")
-    w = Writer()
-    w.SetFileName(str(tmp))
-    w.SetInputData(poly)
-    w.SetDataModeToAppended()
-    w.SetCompressorTypeToZLib()
-    try:
-        if w.Write() != 1:
-            raise OSError(f"the VTK writer could not write {tmp}")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+
+    def write_to(tmp: Path) -> None:
+        w = Writer()
+        w.SetFileName(str(tmp))
+        w.SetInputData(poly)
+        w.SetDataModeToAppended()
+        w.SetCompressorTypeToZLib()
+        if w.Write() != 1:  # VTK reports no reason; a full disk is the likely one
+            raise OSError(errno.EIO, "the VTK writer could not write the file", str(path))
+
+    return atomic_file(path, write_to, suffix=".vtp")
 
 
 def series_files(root) -> List[Tuple[int, Path]]:
@@ -118,11 +116,8 @@ def write_pvd(root, fps: float) -> Path:
         rel = quoteattr(f"{VTK_DIR}/{p.name}")
         lines.append(f'    <DataSet timestep="{frame / fps!r}" group="" part="0" file={rel}/>')
     lines += ["  </Collection>", "</VTKFile>", ""]
-    path = root / PVD_FILE
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text("\n".join(lines), encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    text = "\n".join(lines).encode("utf-8")
+    return atomic_write(root / PVD_FILE, lambda f: f.write(text))
 
 
 class VtkSeriesWriter:

@@ -9,12 +9,13 @@ state goes near the solver: a bad kind index would address memory out of bounds.
 from __future__ import annotations
 
 import logging
-import os
 import zipfile
 from pathlib import Path
 from typing import Dict, Mapping
 
 import numpy as np
+
+from icemelt.io.atomic import atomic_write
 
 log = logging.getLogger(__name__)
 
@@ -32,20 +33,9 @@ class CheckpointError(ValueError):
 def write_checkpoint(path, state: Mapping) -> Path:
     """Write ``state`` (name -> array or scalar) atomically to ``path``; returns ``path``."""
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.npz")
     arrays = {k: np.asarray(v) for k, v in state.items()}
     arrays["format_version"] = np.asarray(FORMAT_VERSION)
-    try:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as e:
-        tmp.unlink(missing_ok=True)
-        if isinstance(e, OSError) and e.filename is None:  # a full disk names no file
-            raise OSError(e.errno, e.strerror or str(e), str(path)) from e
-        raise
+    atomic_write(path, lambda f: np.savez(f, **arrays), sync=True, suffix=".npz")
     log.info("checkpoint of frame %s written to %s", int(arrays["frame"]), path)
     return path
 

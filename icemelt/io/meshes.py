@@ -9,10 +9,11 @@ a valid file with no vertices.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import trimesh
+
+from icemelt.io.atomic import atomic_write
 
 MESHES_DIR = "meshes"
 #: Mesh file formats, by suffix.
@@ -52,11 +53,4 @@ def write_mesh(path, mesh: trimesh.Trimesh) -> Path:
                          f"{', '.join('.' + f for f in FORMATS)}")
     data = _encode(mesh, fmt)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda f: f.write(data))

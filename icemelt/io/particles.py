@@ -19,12 +19,12 @@ names) lines in the header.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
-from typing import Callable, Dict, Tuple
+from typing import Dict, Tuple
 
 import numpy as np
 
+from icemelt.io.atomic import atomic_write
 from icemelt.state import KIND_NAMES
 
 #: Arrays copied from ``Particles.to_numpy()`` into a frame file.
@@ -49,28 +49,13 @@ def without_walls(arrays: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
     return {k: np.ascontiguousarray(np.asarray(arrays[k])[keep]) for k in names}
 
 
-def _atomic_write(path: Path, write: Callable) -> None:
-    """Call ``write(file)`` on a temporary file next to ``path``, then rename it."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException as e:
-        tmp.unlink(missing_ok=True)
-        if isinstance(e, OSError) and e.filename is None:  # a full disk names no file
-            raise OSError(e.errno, e.strerror or str(e), str(path)) from e
-        raise
-
-
 def write_npz(path, arrays: Dict[str, np.ndarray], time: float, frame: int) -> Path:
     """Write one frame as ``.npz`` (see module docstring); ``arrays`` already filtered."""
     data = {k: np.asarray(arrays[k]) for k in NPZ_FIELDS + OPTIONAL_FIELDS if k in arrays}
     data["time"] = np.float64(time)
     data["frame"] = np.int64(frame)
     data["kind_names"] = np.array(KIND_NAMES)
-    _atomic_write(Path(path), lambda f: np.savez(f, **data))
+    atomic_write(path, lambda f: np.savez(f, **data))
     return Path(path)
 
 
@@ -100,7 +85,7 @@ def write_ply(path, arrays: Dict[str, np.ndarray], time: float, frame: int) -> P
         f.write(ply_header(len(rec), time, frame))
         f.write(rec.tobytes())
 
-    _atomic_write(Path(path), write)
+    atomic_write(path, write)
     return Path(path)
 
 

@@ -221,8 +221,13 @@ class FrameLog:
         self._f = open(self.path, "a" if append else "w", encoding="utf-8")
 
     def write(self, record: Mapping) -> None:
-        self._f.write(json.dumps(_jsonable(record), allow_nan=False) + "\n")
-        self._f.flush()
+        try:
+            self._f.write(json.dumps(_jsonable(record), allow_nan=False) + "\n")
+            self._f.flush()
+        except OSError as e:
+            if e.filename is None:  # a full disk names no file
+                raise OSError(e.errno, e.strerror or str(e), str(self.path)) from e
+            raise
 
     def close(self) -> None:
         if not self._f.closed:

@@ -91,17 +91,21 @@ def test_torque_free_spin_follows_euler_equations():
     |w| from where it started (a body turning at constant w would fail)."""
     sim = _sim([_box([0.15, 0.1, 0.05], [0.2, 0.2, 0.2])], [0.4, 0.4, 0.4], gravity=(0, 0, 0))
     p, ice = _ice(sim)
-    m = p["m"][ice].astype(np.float64)
-    x = p["x"][ice].astype(np.float64)
-    c = (m[:, None] * x).sum(0) / m.sum()
-    r = x - c
+    r = p["x"][ice].astype(np.float64) - p["x"][ice].astype(np.float64).mean(0)
     w0 = np.array([1.0, 2.0, 6.0])
     v = p["v"].copy()
     v[ice] = np.cross(w0, r)
     sim.particles.state.v.from_numpy(v.astype(np.float32))
-    # the body's model (bodies.py): point masses plus 1e-3 s^2 isotropic
-    I0 = sum(mi * ((ri @ ri + 1e-3 * S * S) * np.eye(3) - np.outer(ri, ri)) for mi, ri in zip(m, r))
-    L = (m[:, None] * np.cross(r, np.cross(w0, r))).sum(0)
+    # Inertia from the geometry, not from the simulation's particles: a 6 x 4 x 2
+    # lattice of point masses rho s^3 (the body's model, bodies.py, adds 1e-3 s^2
+    # isotropic per particle); along an axis of n points, sum x^2 = s^2 n (n^2 - 1) / 12.
+    n = np.array([6, 4, 2])
+    assert int(ice.sum()) == n.prod()
+    M = n.prod() * float(sim.loaded.scene.materials.ice.density) * S ** 3
+    second = M * S ** 2 * (n ** 2 - 1) / 12.0          # sum m x_a^2 per axis a
+    I_points = np.diag([second[1] + second[2], second[0] + second[2], second[0] + second[1]])
+    I0 = I_points + 1e-3 * S * S * M * np.eye(3)
+    L = I_points @ w0   # the particles' own momentum: the isotropic term has none
     for _ in range(3000):
         sim.step(1e-4)
     w_sim = sim.rigid.w.to_numpy()[sim.rigid.ids()[0]].astype(np.float64)

@@ -36,28 +36,69 @@ def _tilted(tan_angle):
     return th, (G * np.sin(th), 0.0, -G * np.cos(th))
 
 
-@pytest.mark.parametrize("e", [0.5, 0.1])
-def test_cube_rebounds_to_e_squared_of_its_drop(e):
-    """A cube of 4 x 4 x 4 particles dropped from h = 2 spacings onto the floor: its centre
-    rebounds to e^2 h within 25% for e = 0.5 and below 0.05 h for
-    e = 0.1 (it does not leave the floor; measured 0.99 e^2 h and no rebound). With one
-    particle's mass in the dashpot the body had a fraction of the damping it should."""
-    h = 2 * S
-    sim = _sim([_box([0.1, 0.1, 0.1], [0.15, 0.15, 0.05 + h])], [0.3, 0.3, 0.3],
-               rigid={"restitution": e})
-    z_rest = 0.05   # centre at rest: bottom particle centres half a spacing above the floor
-    z, falling = [], True
-    while sim.time < 0.35:
-        sim.step()
-        z.append(_positions(sim)[0][2])
-        if falling and len(z) > 1 and z[-1] > z[-2]:
-            falling = False
-            first_up = len(z) - 1
-    rebound = (max(z[first_up:]) - z_rest) / h
-    if e == 0.5:
-        assert abs(rebound / e ** 2 - 1.0) < 0.25, rebound
-    else:
-        assert rebound < 0.05, rebound
+def _drop_cube(e, h=2 * S, n=4, dt=1e-4, t_end=0.25):
+    """A cube of n x n x n particles dropped from h above its resting height onto the
+    floor, stepped at dt: (times, centre heights, vertical velocities, resting height).
+
+    The resting height comes from the geometry: a bottom particle touches the floor's
+    face when its centre is d/2 above it (d = the spacing), and under the body's weight
+    M g the n x n bottom contacts (tent weights summing to 1 each) compress by
+    M g / (k n^2), with k the default contact stiffness."""
+    from icemelt.rigid.contact import default_stiffness
+
+    edge = n * S
+    sim = _sim([_box([edge] * 3, [0.15, 0.15, edge / 2 + h])], [0.3, 0.3, 0.3],
+               rigid={"restitution": e}, time={"max_dt": dt})
+    m_p = float(sim.particles.to_numpy()["m"][0])
+    k = default_stiffness(m_p, G, S)
+    z_rest = edge / 2 - n ** 3 * m_p * G / (k * n ** 2)
+    t, z, v = [], [], []
+    while sim.time < t_end - 1e-9:
+        sim.step(dt)
+        m, com, lin, *_ = sim.rigid.bodies()
+        t.append(sim.time)
+        z.append(float(com[0][2]))
+        v.append(float(lin[0][2] / m[0]))
+    return np.array(t), np.array(z), np.array(v), z_rest
+
+
+def _contact(v, dt):
+    """(first, last) step of the first contact: the steps whose acceleration is not
+    free fall's -g (within 5 %)."""
+    away = np.abs(np.diff(v) / dt + G) > 0.05 * G
+    first = int(np.argmax(away))
+    last = first
+    while last + 1 < len(away) and away[last + 1]:
+        last += 1
+    return first, last + 1
+
+
+@pytest.mark.parametrize("e", [0.3, 0.5, 0.8])
+def test_cube_leaves_the_floor_at_e_times_its_impact_speed(e):
+    """The ratio of the speeds as the first contact begins and ends is the scene's
+    restitution within 0.05 (measured 0.299, 0.501, 0.800). (Its apex is not e^2 h
+    above the resting height: the no-adhesion contact lets go while the springs are
+    still compressed, below that height; measured 0.81 e^2 h for e = 0.3.) With one
+    particle's mass in the dashpot the body had a fraction of the damping it should (e
+    near 1 for any setting); with the unclipped formula for zeta, e came out high at
+    low settings."""
+    dt = 1e-4
+    t, z, v, z_rest = _drop_cube(e, dt=dt)
+    first, last = _contact(v, dt)
+    v_in, v_out = v[first], v[last]
+    assert v_in < -0.9 * np.sqrt(2 * G * 2 * S)  # it fell freely from h
+    assert abs(-v_out / v_in - e) < 0.05, (v_in, v_out)
+    assert z[last:].max() > z_rest + 0.5 * e ** 2 * 2 * S  # it left the floor
+
+
+def test_cube_with_low_restitution_stays_on_the_floor():
+    """e = 0.1: after the impact the cube rises less than 0.05 h above its resting
+    height and comes to rest there, within 0.05 spacing of the height the geometry and
+    the contact stiffness give."""
+    t, z, v, z_rest = _drop_cube(0.1, dt=2e-4, t_end=0.35)
+    first, last = _contact(v, 2e-4)
+    assert (z[last:].max() - z_rest) / (2 * S) < 0.05, (z[last:].max(), z_rest)
+    assert abs(z[-1] - z_rest) < 0.05 * S and abs(v[-1]) < 0.01, (z[-1], z_rest, v[-1])
 
 
 def _bottom_x(sim):
@@ -133,7 +174,10 @@ def test_cube_on_support_in_air_presses_with_its_weight():
     while sim.time < 0.4:
         sim.step()
         forces.append(sim.rigid.contact_forces()[0])
-    m = sim.rigid.bodies()[0][0]
+    # the weight from the geometry: 4 x 4 x 4 particles of rho s^3 each (the scene's
+    # ice density), not from the body mass the rigid stage sums
+    m = 64 * float(sim.loaded.scene.materials.ice.density) * S ** 3
+    assert int((sim.particles.to_numpy()["kind"] == KIND_ICE).sum()) == 64
     ratio = float(np.mean(forces, axis=0)[2] / (m * G))
     assert abs(ratio - 1.0) < 0.01, ratio
 

@@ -348,46 +348,134 @@ def test_unavailable_backend_prints_no_taichi_lines(tmp_path, capfd):
 # ------------------------------------------------------------------ disk full
 
 
-@pytest.mark.parametrize("fail_at", ["particles", "checkpoint"])
-def test_disk_full_mid_write_keeps_earlier_files(tmp_path, capsys, monkeypatch, fail_at):
-    """A write that fails part-way (ENOSPC after some bytes) at frame 2 leaves frames
-    0 and 1, their log lines and the frame-1 checkpoint intact and loadable, and no
-    temporary file behind; the run exits 1 with one line."""
-    import icemelt.io.checkpoint as ck_mod
+_FAIL_AT = {  # where the write fails: (the file the error line names, log lines left)
+    "particles": ("00002.npz", [1]),
+    "mesh": ("ice_00002.obj", [1]),
+    "usd": ("run.usdc", [1]),
+    "vtk": ("00002.vtp", [1]),
+    "rename": ("00002.npz", [1]),
+    "log": ("log.jsonl", [1]),
+    "checkpoint": ("checkpoint.npz", [1, 2]),   # the log line comes first
+    "fsync": ("checkpoint.npz", [1, 2]),
+}
+
+
+def _inject_disk_full(monkeypatch, fail_at: str) -> None:
+    """Make the named write of frame 2 fail as a full disk does: ENOSPC with no file
+    name, after part of the data for the npz writers."""
     import icemelt.io.particles as part_mod
+    import icemelt.io.run_dir as run_dir_mod
+    from icemelt.export import usd as usd_mod
 
-    real_savez = np.savez
-    # particle files hold kind_names, checkpoints do not: that tells the writers apart
-    target = (lambda a: "kind_names" in a) if fail_at == "particles" else (lambda a: "kind_names" not in a)
+    full = lambda: OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))  # noqa: E731
+    if fail_at in ("particles", "checkpoint"):
+        real_savez = np.savez
+        # particle files hold kind_names, checkpoints do not: that tells them apart
+        target = ((lambda a: "kind_names" in a) if fail_at == "particles"
+                  else (lambda a: "kind_names" not in a))
 
-    def savez_full(file, **arrays):
-        buf = io.BytesIO()
-        real_savez(buf, **arrays)
-        if int(np.asarray(arrays["frame"])) == 2 and target(arrays):
-            file.write(buf.getvalue()[: len(buf.getvalue()) // 3])
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        file.write(buf.getvalue())
+        def savez_full(file, **arrays):
+            buf = io.BytesIO()
+            real_savez(buf, **arrays)
+            if int(np.asarray(arrays["frame"])) == 2 and target(arrays):
+                file.write(buf.getvalue()[: len(buf.getvalue()) // 3])
+                raise full()
+            file.write(buf.getvalue())
 
-    monkeypatch.setattr(part_mod.np, "savez", savez_full)
-    assert ck_mod.np is part_mod.np  # one patch covers both writers
+        monkeypatch.setattr(part_mod.np, "savez", savez_full)
+    elif fail_at in ("mesh", "vtk", "rename"):
+        real_replace = os.replace
+        name = {"mesh": "ice_00002.obj", "vtk": "00002.vtp", "rename": "00002.npz"}[fail_at]
+
+        def replace_full(src, dst):
+            if Path(dst).name == name:
+                raise full()
+            return real_replace(src, dst)
+
+        monkeypatch.setattr(os, "replace", replace_full)
+    elif fail_at == "fsync":
+        real_fsync, calls = os.fsync, []
+
+        def fsync_full(fd):
+            calls.append(fd)
+            if len(calls) == 3:  # the checkpoints of frames 0 and 1, then frame 2's
+                raise full()
+            return real_fsync(fd)
+
+        monkeypatch.setattr(os, "fsync", fsync_full)
+    elif fail_at == "log":
+        real_write = run_dir_mod.FrameLog.write
+
+        class _Full:  # the log file as a full disk has it: part of the line, then ENOSPC
+            def __init__(self, f):
+                self.f = f
+
+            def write(self, text):
+                self.f.write(text[:40])
+                self.f.flush()
+                raise full()
+
+        def write_full(self, record):
+            if record["frame"] != 2:
+                return real_write(self, record)
+            f, self._f = self._f, _Full(self._f)
+            try:
+                return real_write(self, record)
+            finally:
+                self._f = f
+
+        monkeypatch.setattr(run_dir_mod.FrameLog, "write", write_full)
+    else:
+        real_frame = usd_mod.UsdStageWriter.write_frame
+
+        def frame_full(self, frame, arrays, surfaces):
+            if frame == 2:
+                raise full()
+            return real_frame(self, frame, arrays, surfaces)
+
+        monkeypatch.setattr(usd_mod.UsdStageWriter, "write_frame", frame_full)
+
+
+@pytest.mark.parametrize("fail_at", list(_FAIL_AT))
+def test_disk_full_mid_write_keeps_earlier_files(tmp_path, capsys, monkeypatch, fail_at):
+    """A write that fails at frame 2, like a full disk (ENOSPC, naming no file): of a
+    particle file, a mesh, the USD stage, a VTK frame, the log line, the checkpoint, or
+    its fsync or rename. The run exits 1 with one line naming the file; frames 0 and 1,
+    their log lines and the last good checkpoint stay intact and loadable, no temporary
+    file is left, and the run resumes into a complete log and complete files."""
+    pytest.importorskip("pxr")
+    pytest.importorskip("vtk")
+    from icemelt.export.usd import import_pxr
+    from icemelt.export.vtk_series import series_files
+
+    names, logged = _FAIL_AT[fail_at]
+    _inject_disk_full(monkeypatch, fail_at)
     out = tmp_path / "out"
     rc = cli.main(["run", str(_scene(tmp_path)), "--frames", "3", "--out", str(out), "-q",
-                   "--checkpoint-every", "1"])
-    monkeypatch.setattr(part_mod.np, "savez", real_savez)
+                   "--checkpoint-every", "1", "--export", "npz,obj,usd,vtk"])
+    monkeypatch.undo()
     line = _one_error_line(capsys.readouterr().err)
-    assert rc == 1 and "No space left on device" in line
-    assert ("00002.npz" if fail_at == "particles" else "checkpoint.npz") in line
+    assert rc == 1 and "No space left on device" in line and names in line, line
     run = out / "tiny"
     assert read_checkpoint(run / "checkpoint.npz")["frame"] == 1
     for frame in (0, 1):
         with np.load(run / "particles" / f"{frame:05d}.npz") as d:
             assert int(d["frame"]) == frame and len(d["x"]) > 0
-    assert [r["frame"] for r in read_log(run / "log.jsonl")] == [1]
+        assert (run / "meshes" / f"ice_{frame:05d}.obj").stat().st_size > 0
+    assert [r["frame"] for r in read_log(run / "log.jsonl")] == logged
     assert not [p.name for p in run.rglob(".*") if "tmp" in p.name]
     assert fail_at != "particles" or not (run / "particles" / "00002.npz").exists()
-    # the run goes on from its last good checkpoint
+    # the run goes on from its last good checkpoint, into complete files
     assert cli.main(["run", "--resume", str(run), "--frames", "3", "-q"]) == 0
     assert [r["frame"] for r in read_log(run / "log.jsonl")] == [1, 2, 3]
+    assert sorted(p.name for p in (run / "particles").glob("*.npz")) == [
+        f"{f:05d}.npz" for f in range(4)]
+    assert sorted(p.name for p in (run / "meshes").glob("ice_*.obj")) == [
+        f"ice_{f:05d}.obj" for f in range(4)]
+    assert [f for f, _ in series_files(run)] == [0, 1, 2, 3]
+    Usd = import_pxr()[0]
+    stage = Usd.Stage.Open(str(run / "run.usdc"))
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (0.0, 3.0)
 
 
 # ------------------------------------------------------------------ warnings

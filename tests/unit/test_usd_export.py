@@ -269,15 +269,41 @@ def test_export_command_errors(tmp_path, capsys):
     assert len(err) == 1 and "usd, vtk" in err[0]
 
 
+def _decode_hdr_with_ffmpeg(path) -> np.ndarray:
+    """(H, W, 3) float32 of a Radiance .hdr decoded by ffmpeg (the binary imageio uses
+    for video; imageio's own HDR readers need FreeImage or OpenCV, not installed), a
+    reader independent of icemelt's."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    h, w = _hdr_size(path)
+    r = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-i", str(path),
+                        "-f", "rawvideo", "-pix_fmt", "gbrpf32le", "-"],
+                       capture_output=True, check=True)
+    g, b, red = np.frombuffer(r.stdout, "<f4").reshape(3, h, w)
+    return np.stack([red, g, b], axis=-1)
+
+
+def _hdr_size(path):
+    """(height, width) from a flat RGBE file's resolution line ``-Y H +X W``."""
+    for line in open(path, "rb").read(4096).split(b"\n"):
+        if line.startswith(b"-Y "):
+            _, h, _, w = line.split()
+            return int(h), int(w)
+    raise AssertionError(f"no resolution line in {path}")
+
+
 def test_sky_texture_reads_back_as_the_procedural_sky(tmp_path):
     """sky.hdr holds the path tracer's procedural sky to RGBE precision: one shared
-    exponent per pixel, 8-bit mantissas truncated, so errors up to peak / 128."""
+    exponent per pixel, 8-bit mantissas truncated, so errors up to peak / 128. Read
+    back by ffmpeg's decoder, not by icemelt's own reader."""
     from icemelt.export.usd import write_hdr
-    from icemelt.render.pathtracer.sky import procedural_sky, read_radiance_hdr
+    from icemelt.render.pathtracer.sky import procedural_sky
     from icemelt.scene.render_schema import Sky
 
     img = procedural_sky(Sky())
-    back = read_radiance_hdr(write_hdr(tmp_path / "sky.hdr", img))
+    back = _decode_hdr_with_ffmpeg(write_hdr(tmp_path / "sky.hdr", img))
     assert back.shape == img.shape
     peak = img.max(axis=2, keepdims=True)
     assert np.all(np.abs(back - img) <= peak / 128)
