@@ -59,8 +59,10 @@ def _archimedes(m_p, m_a, sigma=0.0, T_p=60.0, T_a=20.0, t_max=200.0):
 def test_warm_parcel_starts_rising_with_eq5_acceleration():
     """Air at 60 degC in air at 20 degC. Over its first steps (t < R / c0: the pressure
     of the ambient has not yet felt the parcel) it accelerates with g (rho_a / rho_p - 1)
-    = g theta dT / (1 + theta T_a) = 1.3386 m/s^2 (eq. 5): to 10 % (measured 1.3385 at the
-    first step, -1.5 % over the first two). Later (t ~ 1-3 R / c0) the pressure has
+    = g theta dT / (1 + theta T_a) = 1.3386 m/s^2 (eq. 5). The Archimedes acceleration of
+    the particles' masses equals eq. (5)'s to 1e-5 (measured 1.0e-6, float32 masses), the
+    first step's to 5e-4 (measured -4.3e-5), the mean over the first two to 3 % (measured
+    -1.45 %: the pressure starts to answer within the second step). Later (t ~ 1-3 R / c0) the pressure has
     adjusted and the surrounding air must move with it (added mass): the acceleration
     falls to about a sphere's g (rho_a - rho_p) / (rho_p + rho_a / 2) (measured 0.84 of
     it; the box walls add to the added mass)."""
@@ -68,9 +70,10 @@ def test_warm_parcel_starts_rising_with_eq5_acceleration():
     t, w, m_p, m_a = _parcel_run(sim, 25)
     a0 = _archimedes(m_p, m_a)
     eq5 = G * THETA * 40.0 / (1.0 + THETA * 20.0)
-    assert abs(a0 / eq5 - 1.0) < 0.1, (a0, eq5)
+    assert abs(a0 / eq5 - 1.0) < 1e-5, (a0, eq5)
+    assert abs(w[0] / t[0] / a0 - 1.0) < 5e-4, (w[0] / t[0], a0)
     a_first = w[1] / t[1]
-    assert abs(a_first / a0 - 1.0) < 0.1, (a_first, a0)
+    assert abs(a_first / a0 - 1.0) < 0.03, (a_first, a0)
     # added mass: between R / c0 and 3 R / c0 the acceleration is below the first one
     # and near a sphere's (measured 0.717 m/s^2 against 0.854)
     R_c0 = 3 * sim.params.spacing / sim.params.sound_speed
@@ -85,10 +88,11 @@ def test_eq6_lift_adds_sigma_over_tmax_minus_t():
     """With eq. (6) (sigma = 1000 m/s^2 degC, T_max = 200 degC) every air particle gets
     sigma / (T_max - T) upward; the ambient's is held by its pressure, so the parcel
     gains (rho_a / rho_p)(g - b_a) - g + b_p - g (rho_a / rho_p - 1): +0.88 m/s^2 over
-    eq. (5)'s 1.28 here. The first-step gain within 10 % of that; the ambient, floor and
-    ceiling layers included, at rest (the boundary pressure takes eq. 6 as part of the
-    air's body force: with gravity alone the layers next to floor and ceiling rose at
-    2-3 m/s^2)."""
+    eq. (5)'s 1.28 here. The first-step gain within 2e-5 of that (measured 1.5e-6); the
+    ambient at rest, its mean acceleration under 0.02 m/s^2 (measured 0.0017), the floor
+    and ceiling layers under 1e-4 m/s^2 (measured 1e-5; the boundary pressure takes eq. 6
+    as part of the air's body force: with gravity alone the layers next to floor and
+    ceiling rose at 2-3 m/s^2)."""
     sigma = 1000.0
     lifted, plain = _parcel(sigma=sigma), _parcel()
     t1, w1, m_p1, m_a1 = _parcel_run(lifted, 2)
@@ -99,11 +103,11 @@ def test_eq6_lift_adds_sigma_over_tmax_minus_t():
     gain = w1[0] / t1[0] - w0[0] / t0[0]
     expected = _archimedes(m_p1, m_a1, sigma) - _archimedes(m_p0, m_a0)
     assert expected > 0.5
-    assert abs(gain / expected - 1.0) < 0.1, (gain, expected)
+    assert abs(gain / expected - 1.0) < 2e-5, (gain, expected)
     z = p["x"][ambient, 2]
     edge = (z < lifted.params.spacing) | (z > 0.4 - lifted.params.spacing)
-    assert abs(a_ambient[edge].mean()) < 0.1, a_ambient[edge].mean()
-    assert abs(a_ambient.mean()) < 0.05, a_ambient.mean()
+    assert abs(a_ambient[edge].mean()) < 1e-4, a_ambient[edge].mean()
+    assert abs(a_ambient.mean()) < 0.02, a_ambient.mean()
 
 
 def test_zero_gravity_with_eq6_stays_finite_and_still():
