@@ -113,8 +113,11 @@ class RigidBodies(BodyMotion):
             kind_j = P.model.kind[j]
             if kind_j == KIND_SOLID:
                 acc.touch = 1
-                if r2 < reach2 and ti.atomic_max(self.stamp[j], acc.stamp) < acc.stamp:
-                    self.near[ti.atomic_add(self.n_near[None], 1)] = j
+                if r2 < reach2:
+                    # a plain store (every writer stores the same stamp), listed by a
+                    # second loop: an atomic here, in the neighbour loop of a struct
+                    # accumulator, lost the whole accumulator through SPIR-V (lavapipe)
+                    self.stamp[j] = acc.stamp
             elif kind_j == KIND_ICE:
                 if P.model.body[j] != acc.b:
                     acc.touch = 1
@@ -310,6 +313,9 @@ class RigidBodies(BodyMotion):
                 self.ice_exposed[i] = ~acc.occupied & 63
                 if acc.touch:
                     self.touching[ti.atomic_add(self.n_touching[None], 1)] = i
+        for j in range(n):
+            if self.stamp[j] == stamp:
+                self.near[ti.atomic_add(self.n_near[None], 1)] = j
 
     @ti.kernel
     def _exposed_faces(self):

@@ -136,12 +136,17 @@ def test_stefan_melt_front():
         assert abs(front / exact - 1.0) < 0.05, (front, exact)
 
 
-def test_stefan_melt_front_real_densities():
-    """The same with ice at 916.7 kg/m^3 and water at 999.84: melt water held on the
-    ice's lattice conducts through the volume it fills (s^3) and holds the heat of its
-    mass, so the front is sqrt(999.84 / 916.7) = 1.044 times the equal-density one; within
-    4% of that (+3.0% and +0.05% at the two times), and more than 2% ahead of the equal-density front (a melt particle given
-    the water's rest volume m / rho_water, 0.917 s^3, fell 3-5% behind it)."""
+def test_stefan_front_real_densities_held_still_is_model_consistent():
+    """Ice at 916.7 kg/m^3 and water at 999.84, particles held still: the front of the
+    model's own problem, not of the physical one. Melt water held on the ice's lattice
+    conducts through the volume it fills (s^3) and holds the heat of its mass, so the
+    front is sqrt(999.84 / 916.7) = 1.044 times the equal-density one; within 4% of that
+    (+3.0% and +0.05% at the two times), and more than 2% ahead of the equal-density
+    front (a melt particle given the water's rest volume m / rho_water, 0.917 s^3, fell
+    3-5% behind it). The physical two-density front, melt water contracting to its own
+    density with the ice following it, is 999.84 / 916.7 = 1.091 times the
+    equal-density one: 4.3% ahead of this one, which a held-still run cannot show
+    (docs/validation.md)."""
     rho_ice = 916.7
     lag = math.sqrt(rho_ice / WATER["density"])
     for front, exact in _stefan_front(rho_ice):

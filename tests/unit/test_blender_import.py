@@ -18,6 +18,7 @@ import trimesh
 
 from icemelt import cli
 from interop_scene import SCENE
+from optional import skip_unless_required
 
 pytest.importorskip("pxr", reason="usd-core is not installed (pip install 'icemelt[usd]')")
 
@@ -32,7 +33,7 @@ def _bpy_python() -> str:
     except (OSError, subprocess.TimeoutExpired):
         ok = False
     if not ok:
-        pytest.skip(f"bpy (Blender as a Python module, wheels for Python 3.11) is not "
+        skip_unless_required("bpy", f"bpy (Blender as a Python module, wheels for Python 3.11) is not "
                     f"importable by {python}: pip install 'bpy>=4.5,<4.6', or set "
                     f"ICEMELT_BPY_PYTHON to a Python that has it")
     return python

@@ -1,6 +1,7 @@
 """Denoising checked against numbers: at 8 samples per pixel, filtered by Open Image
-Denoise with the path tracer's first-hit albedo and normal, a frame is closer to a
-1024-spp render of itself (RMSE of linear radiance) than the raw 64-spp frame is.
+Denoise with the path tracer's first-hit albedo and normal, a frame with water is
+closer to a 1024-spp render (another seed; RMSE of linear radiance) than the raw
+64-spp frame is; on open ground the raw 64 spp are closer (every reference scene).
 Also the feature buffers themselves and the opt-in sample clamp."""
 import numpy as np
 import pytest
@@ -20,22 +21,38 @@ def _tracer(name, resolution, **extra):
     return pt
 
 
-def test_denoised_8spp_beats_raw_64spp():
+#: Where OIDN's 8 spp beat the raw 64 spp at 160 x 90 (RMSE to a 1024-spp render with
+#: another seed). Measured, denoised 8 / raw 64 / raw 8: sphere 0.0074 / 0.0039 / 0.0113,
+#: cube 0.0073 / 0.0063 / 0.0171, sphere_water 0.0140 / 0.0143 / 0.0381, cube_water
+#: 0.0135 / 0.0155 / 0.0426; furnace (no noise to remove) 0.0039 / 0.00013 / 0.00003.
+DENOISED_WINS = {"sphere": False, "cube": False, "sphere_water": True, "cube_water": True}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(DENOISED_WINS) + ["furnace"])
+def test_denoised_8spp_against_raw_64spp(name):
+    """Every reference scene: the denoised 8-spp frame against the raw 64-spp one, both
+    measured against a 1024-spp render with another seed (so the reference holds none
+    of the tested samples). With water (more noise) the denoised 8 spp are closer;
+    on open ground the raw 64 spp are (docs/validation.md). Denoising 8 spp always
+    beats the raw 8 spp it starts from, except in the white furnace, where nothing
+    is noisy and the filter can only add its own error (under 0.5 %)."""
     from icemelt.render.denoise import Denoiser, rmse
 
-    # The reference scene cube_water: an ice cube on a water slab, sun, sky, 160 x 90.
-    pt = _tracer("cube_water", (160, 90))
-    truth = pt.render(1024)
+    truth = _tracer(name, (160, 90), seed=1).render(1024)
+    pt = _tracer(name, (160, 90))
     raw64 = pt.render(64)
     raw8 = pt.render(8)
     albedo, normal = pt.features()
     den8 = Denoiser()(raw8, albedo, normal)
     e64, e8, d8 = rmse(raw64, truth), rmse(raw8, truth), rmse(den8, truth)
-    # Measured: raw 64 spp 0.0144, denoised 8 spp 0.0134 (without the albedo and
-    # normal 0.032). On scenes with less noise (the ice cube or sphere on open ground,
-    # 0.006 at 64 spp) the raw 64-spp frame is the closer one at this size.
-    assert d8 < e64 < e8
-    assert abs(den8.mean() / truth.mean() - 1.0) < 0.01  # the filter keeps the energy
+    assert abs(den8.mean() / truth.mean() - 1.0) < 0.002  # energy kept (measured < 0.08 %)
+    if name == "furnace":
+        assert e8 < 1e-4 and d8 < 0.005, (e8, d8)
+    elif DENOISED_WINS[name]:
+        assert d8 < e64 < e8, (d8, e64, e8)
+    else:
+        assert e64 < d8 < e8, (e64, d8, e8)
 
 
 def test_feature_buffers_see_through_ice():

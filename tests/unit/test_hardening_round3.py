@@ -23,6 +23,7 @@ from icemelt import cli
 from icemelt.io import read_log
 from icemelt.io.checkpoint import read_checkpoint
 from tiny_scene import TINY
+from optional import skip_unless_required
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -394,7 +395,7 @@ def test_read_only_home_runs_renders_and_views_with_one_line(tmp_path):
                            text=True, timeout=300,
                            env={**_env(**env), "TI_OFFLINE_CACHE_FILE_PATH": ""})
         if argv[0] == "view" and "needs a Vulkan device" in r.stderr:
-            pytest.skip("no Vulkan device for the viewer")
+            skip_unless_required("vulkan", "no Vulkan device for the viewer")
         assert r.returncode == 0, r.stderr
         lines = [line for line in r.stderr.splitlines() if line.strip()]
         assert len(lines) == 1 and "compiled kernels will not be kept" in lines[0], r.stderr

@@ -19,6 +19,7 @@ from icemelt.render.pathtracer import camera_frame
 from icemelt.render.raster import KIND_COLORS, Rasterizer, vulkan_available
 from icemelt.scene.render_schema import Camera
 from icemelt.state import KIND_AIR, KIND_ICE, KIND_WATER
+from optional import skip_unless_required
 
 W, H = 160, 120
 BACKGROUND = (0.1, 0.1, 0.12)
@@ -31,7 +32,7 @@ RADIUS = 0.015
 def vulkan():
     ok, why = vulkan_available()
     if not ok:
-        pytest.skip(why)
+        skip_unless_required("vulkan", why)
 
 
 def _block(corner, n=8, spacing=0.03):
@@ -168,7 +169,7 @@ def test_path_tracer_on_vulkan_matches_the_reference(vulkan, tmp_path):
     r = subprocess.run([sys.executable, str(script), "vulkan", json.dumps(REFERENCE)],
                        capture_output=True, text=True, timeout=600)
     if r.returncode != 0 and "not available" in r.stderr:
-        pytest.skip("Taichi has no Vulkan backend here")
+        skip_unless_required("vulkan", "Taichi has no Vulkan backend here")
     assert r.returncode == 0, r.stderr[-3000:]
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert got["arch"] == "vulkan"

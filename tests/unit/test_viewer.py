@@ -14,6 +14,7 @@ from icemelt import cli
 from icemelt.viewer import COLOR_MODES, OrbitCamera, display_available, particle_colors
 from icemelt.scene import load_scene
 from icemelt.state import KIND_AIR, KIND_ICE, KIND_WATER
+from optional import skip_unless_required
 
 SCENE = """\
 name: warm
@@ -38,7 +39,7 @@ def vulkan():
 
     ok, why = vulkan_available()
     if not ok:
-        pytest.skip(why)
+        skip_unless_required("vulkan", why)
 
 
 def _scene(tmp_path):
