@@ -237,6 +237,34 @@ def _sphere_h(U, windows, frozen=False, s=0.025, D=0.1, T_air=30.0, speedup=2000
     return out
 
 
+#: Air at the film temperature 15 degC (REFERENCES.md; docs/validation.md): k (W/(m K)),
+#: the physical nu (m^2/s), Pr
+K_FILM, NU_FILM, PR_FILM = 0.0243, 1.39e-5, 0.70
+
+
+@pytest.mark.slow
+def test_stream_share_against_ranz_marshall_convective_term():
+    """What the stream itself adds: h of the sphere at 0.5 m/s minus h of the same sphere
+    in still air over the same window [D/U, 4 D/U], against Ranz-Marshall's convective
+    term k / D 0.6 Re^1/2 Pr^1/3 (7.76 W/(m^2 K) at the physical Re = 3600), at two
+    spacings (D/s = 5 and 8). Measured: 2.46 and 2.57 W/(m^2 K), 0.317 and 0.331 of it:
+    the particles carry a third of the convective transfer Ranz-Marshall predicts, and
+    refining from 5 to 8 spacings does not close the gap (+0.014). Most of the total h
+    is the transient conduction both runs share (4.87, 4.45 of 7.33, 7.02); see
+    docs/validation.md. Asserted: each ratio within 0.25-0.40 and the two within 0.05
+    of each other."""
+    window = (0.2, 0.8)
+    D, U = 0.1, 0.5
+    conv = K_FILM / D * 0.6 * math.sqrt(U * D / NU_FILM) * PR_FILM ** (1.0 / 3.0)
+    ratios = []
+    for s in (0.02, 0.0125):
+        (h_stream,) = _sphere_h(U, [window], s=s)
+        (h_still,) = _sphere_h(0.0, [window], s=s)
+        ratios.append((h_stream - h_still) / conv)
+    assert all(0.25 < r < 0.40 for r in ratios), ratios
+    assert abs(ratios[1] - ratios[0]) < 0.05, ratios
+
+
 def test_forced_convection_orders_still_slow_fast_and_motion_off():
     """An ice sphere in a stream melts faster than in still air, faster at 0.5 m/s than at
     0.25 m/s, and the 0.5 m/s case with every particle held still (sph.frozen: the air's
