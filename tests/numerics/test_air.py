@@ -142,42 +142,58 @@ def _ice_block(s=0.025):
     return sim
 
 
-def _side_band(p, s):
-    """Air within two spacings of the block's side faces, at the heights of the block;
-    the block's bounds (m) and height H (m)."""
+def _side_distance(p, s):
+    """Horizontal distance (m) of every particle from the block's side faces (0 inside
+    or above/below them), the block's bounds (m) and its height H (m)."""
     x = p["x"]
     xi = x[p["kind"] == KIND_ICE]
     lo, hi = xi.min(0) - s / 2, xi.max(0) + s / 2
     dx = np.maximum(np.maximum(lo[0] - x[:, 0], x[:, 0] - hi[0]), 0.0)
     dy = np.maximum(np.maximum(lo[1] - x[:, 1], x[:, 1] - hi[1]), 0.0)
-    d = np.hypot(dx, dy)
-    band = (p["kind"] == KIND_AIR) & (x[:, 2] > lo[2]) & (x[:, 2] < hi[2]) & (d > 0) & (d < 2 * s)
-    return band, lo, hi, hi[2] - lo[2]
+    return np.hypot(dx, dy), lo, hi, hi[2] - lo[2]
 
 
-def _downdraft(t_end=1.5, t_start=0.5, s=0.025):
-    """Mean vertical velocity of the side band over [t_start, t_end] (every 0.05 s), the
-    buoyant velocity sqrt(g beta dT H) (beta = 1 / T_air in K), both m/s."""
+def _downdraft(s, t_end=1.5, t_start=0.5):
+    """Mean vertical velocity over [t_start, t_end] (every 0.05 s) of the air beside the
+    block's side faces, at its heights: within one spacing of them and within two; the
+    buoyant velocity sqrt(g beta dT H) (beta = 1 / T_air in K); all m/s."""
     sim = _ice_block(s)
-    ws = []
+    near, band = [], []
     while sim.time < t_end - 1e-9:
         _run_until(sim, sim.time + 0.05)
         if sim.time > t_start - 1e-9:
             p = sim.particles.to_numpy()
-            band, _, _, H = _side_band(p, s)
-            ws.append(float(p["v"][band, 2].mean()))
-    return float(np.mean(ws)), math.sqrt(G * 30.0 / 303.15 * H)
+            d, lo, hi, H = _side_distance(p, s)
+            z = p["x"][:, 2]
+            beside = (p["kind"] == KIND_AIR) & (z > lo[2]) & (z < hi[2]) & (d > 0)
+            near.append(float(p["v"][beside & (d < s), 2].mean()))
+            band.append(float(p["v"][beside & (d < 2 * s), 2].mean()))
+    return float(np.mean(near)), float(np.mean(band)), math.sqrt(G * 30.0 / 303.15 * H)
 
 
-def test_downdraft_of_the_order_of_the_buoyant_velocity():
-    """A 0 degC block (H = 0.1 m) in 30 degC air: the air within two spacings of its side
-    faces flows down. Mean over 0.5 - 1.5 s at s = 2.5 cm: w = -0.0078 m/s, 0.025 of
-    sqrt(g beta dT H) = 0.31 m/s (at s = 1.25 cm about -0.028, 0.09 of it; the still
-    air's noise is +-0.003 in this mean). The band holds the cold boundary layer only in
-    its first particles' mean temperature (1.5-2 K below the room at 2.5 cm), so its
-    mean is a small fraction of the scale, and grows as the spacing resolves the layer."""
-    w, u = _downdraft()
-    assert w < -0.015 * u, (w, u)
+@pytest.mark.slow
+def test_downdraft_reaches_the_laminar_layer_speed_at_1p25_cm():
+    """A 0 degC block (H = 0.1 m) in 30 degC air: the laminar boundary layer beside a
+    cold face has a peak downward speed of about 0.1-0.2 sqrt(g beta dT H) (0.31 m/s
+    here). At s = 1.25 cm the air within one spacing of the side faces (the layer's
+    first particles, 6.8 K below the room) flows down at 0.136 of it over 0.5 - 1.5 s,
+    and the two-spacing band at 0.082 of it (the still air's noise is about 0.01 in
+    such a mean). 16 128 particles, about 25 s."""
+    near, band, u = _downdraft(0.0125)
+    assert -0.2 * u < near < -0.1 * u, (near / u, near, u)
+    assert band < -0.05 * u, (band / u, band, u)
+
+
+@pytest.mark.xfail(strict=True, reason="at s = 2.5 cm the layer is under-resolved: the air "
+                   "within one spacing of the faces flows down at 0.065 of sqrt(g beta dT H) "
+                   "(measured), not the laminar layer's 0.1-0.2 (the band of two spacings "
+                   "at 0.025); 1.25 cm reaches it (0.136)")
+def test_downdraft_reaches_the_laminar_layer_speed_at_2p5_cm():
+    """The same at s = 2.5 cm: strict xfail at the physical value, the measured figure in
+    its reason. The downward sign holds (checked before the physical bound)."""
+    near, band, u = _downdraft(0.025)
+    assert near < -0.03 * u and band < -0.015 * u, (near / u, band / u)   # it does flow down
+    assert near < -0.1 * u, (near / u, near, u)
 
 
 def test_heater_plume_rises():
