@@ -20,13 +20,22 @@ Prints milliseconds, M rays/s and ns per ray for each, the tree sizes, and check
 the closest hits against the brute-force query (``BVH.closest_hits_brute``) on a
 subset.
 
-``--dump DIR`` writes the binary node records, triangles, ``outside`` rays and their
-closest-hit distances as raw little-endian files (nodes.bin, tri.bin, o.bin, d.bin,
-ref_t.bin) for ``benchmarks/bvh_traversal.c``: the binary tree's walk in plain C, a
-reference for what a C compiler makes of a scalar two-box walk.
+``--dump DIR`` writes, as raw little-endian files for ``benchmarks/bvh_traversal.c``:
+the ``outside`` rays (o.bin, d.bin: n x 3 f32) and the closest-hit distances of
+Taichi's 8-wide walk of them (ref_t.bin: n f32, -1 on a miss); the 8-wide tree the
+path tracer walks (wide.bin: a header of 8 i32, ``IMW8``, version 1, width 8, rows
+per node 8, rows per leaf block 10, wide nodes, leaf blocks, triangles; then the
+nodes' rows and the leaf blocks' rows as the walks read them, 8 f32 lanes a row,
+:mod:`icemelt.render.pathtracer.bvh_wide`); and the binary tree it was collapsed
+from (nodes.bin: 64-byte records, tri.bin: sorted corner 0 and edges, 9 f32 each).
+The C program walks both trees in plain scalar C, the 8-wide one with this walk's
+order rules and leaf tests, so its 8-wide timing is the like-for-like reference for
+what a C compiler makes of the same walk; its binary timing walks a different tree.
+Use ``--threads 1`` to compare the C program with one Taichi thread.
 """
 import argparse
 import os
+import struct
 import sys
 import time
 
@@ -35,6 +44,29 @@ import numpy as np
 from icemelt import runtime
 
 CHUNK = 64  # rays per walk stack
+#: Header of wide.bin (--dump): magic, version, then the sizes the C walk checks.
+WIDE_MAGIC = b"IMW8"
+WIDE_VERSION = 1
+
+
+def dump(folder: str, bvh, o, d, t_hit) -> None:
+    """The raw files of ``--dump`` (module docstring) in ``folder``."""
+    from icemelt.render.pathtracer.bvh_wide import BLOCK_ROWS, NODE_ROWS, WIDTH
+
+    os.makedirs(folder, exist_ok=True)
+    path = lambda name: os.path.join(folder, name)  # noqa: E731
+    bvh.nodes.to_numpy()[:bvh.n_nodes].astype("<i4").tofile(path("nodes.bin"))
+    bvh.tri.to_numpy()[:bvh.n].astype("<f4").tofile(path("tri.bin"))
+    o.astype("<f4").tofile(path("o.bin"))
+    d.astype("<f4").tofile(path("d.bin"))
+    t_hit.astype("<f4").tofile(path("ref_t.bin"))
+    wide = bvh.wide.to_numpy()[:bvh.n_wide * NODE_ROWS].astype("<f4")
+    blocks = bvh.blocks.to_numpy()[:bvh.n_blocks * BLOCK_ROWS].astype("<f4")
+    with open(path("wide.bin"), "wb") as f:
+        f.write(WIDE_MAGIC + struct.pack("<7i", WIDE_VERSION, WIDTH, NODE_ROWS, BLOCK_ROWS,
+                                         bvh.n_wide, bvh.n_blocks, bvh.n))
+        f.write(wide.tobytes())
+        f.write(blocks.tobytes())
 
 
 def rays(kind: str, n: int, rng):
@@ -126,7 +158,8 @@ def main(argv=None) -> int:
 
     print(f"icosphere: {bvh.n} triangles, {bvh.n_nodes} binary nodes, {bvh.n_wide} wide nodes, "
           f"{bvh.n_blocks} leaves ({bvh.n / max(bvh.n_blocks, 1):.2f} triangles each); "
-          f"{n} rays per set; {info.threads} CPU thread(s) on {info.arch}")
+          f"{n} rays per set; {info.threads} CPU thread(s) on {info.arch}; "
+          f"Taichi walks the 8-wide tree")
     bad = 0
     for kind in ("outside", "inside", "miss"):
         o, d = rays(kind, n, rng)
@@ -145,12 +178,9 @@ def main(argv=None) -> int:
               f"(thread time)   any hit {1e3 * t_any:7.1f} ms {n / t_any / 1e6:5.2f} M rays/s   "
               f"closest hits in pairs {1e3 * t_pair:7.1f} ms")
         if args.dump and kind == "outside":
-            os.makedirs(args.dump, exist_ok=True)
-            bvh.nodes.to_numpy()[:bvh.n_nodes].astype("<i4").tofile(os.path.join(args.dump, "nodes.bin"))
-            bvh.tri.to_numpy()[:bvh.n].astype("<f4").tofile(os.path.join(args.dump, "tri.bin"))
-            o.astype("<f4").tofile(os.path.join(args.dump, "o.bin"))
-            d.astype("<f4").tofile(os.path.join(args.dump, "d.bin"))
-            t_hit.astype("<f4").tofile(os.path.join(args.dump, "ref_t.bin"))
+            dump(args.dump, bvh, o, d, t_hit)
+            print(f"wrote the 8-wide and binary trees, the {n} outside rays and Taichi's "
+                  f"distances to {args.dump} for benchmarks/bvh_traversal.c")
     if bad:
         print(f"{bad} rays disagree with BVH.closest_hits_brute or the single walk", file=sys.stderr)
     return 1 if bad else 0

@@ -2,17 +2,22 @@
 
     DRJIT_LIBLLVM_PATH=/usr/lib/x86_64-linux-gnu/libLLVM-19.so \\
         python benchmarks/render_vs_mitsuba.py [--scenes sphere furnace] [--spp 64]
+        [--resolution 240 135] [--repeat 3] [--analytic-ground]
 
 The scenes are those of icemelt.render.pathtracer.reference (the written reference:
 ice and water dielectrics, a 200 m diffuse ground, a constant sky, a directional
-sun, 960 x 540, 11 bounces). Both renderers get the same triangle meshes. For each
+sun, 960 x 540, 11 bounces). Both renderers get the same triangle meshes, the
+200 m ground square included (``--analytic-ground``: icemelt renders its analytic
+plane z = 0 instead, as in its own scenes; Mitsuba keeps the square). For each
 scene, in one process: a small warm-up render of each (compiles the kernels; for
-Mitsuba the first ``mi.render`` JIT-compiles), then icemelt's render (kernel
-launches plus readback) and Mitsuba's (``mi.render`` plus the readback to numpy),
-one after the other, so machine load affects both alike. Prints seconds, the
-ratio, the mean linear radiance of each (all pixels, and below the far edge of
-the 200 m ground square, where icemelt's analytic plane and the square agree) and
-the RMSE of 4 x 4 block averages below that edge.
+Mitsuba the first ``mi.render`` JIT-compiles), then ``--repeat`` (3) rounds of
+icemelt's render (kernel launches plus readback) and Mitsuba's (``mi.render`` plus
+the readback to numpy), one after the other, so machine load affects both alike;
+each renderer's time is the best of its rounds (load only ever slows a render
+down; both renderers are deterministic, so every round gives the same picture).
+Prints seconds, the ratio, the mean linear radiance of each (all pixels, and below
+the far edge of the 200 m ground square, where the analytic plane and the square
+agree) and the RMSE of 4 x 4 block averages below that edge.
 
 Mitsuba is the ``bench`` extra (``pip install icemelt[bench]``); its LLVM backend
 needs libLLVM >= 16 (Debian: ``apt-get install libllvm19``, then point
@@ -36,7 +41,7 @@ MITSUBA_VARIANT = "llvm_ad_rgb"
 # --------------------------------------------------------------------- icemelt
 
 
-def icemelt_tracer(name, resolution, spp, plane=True):
+def icemelt_tracer(name, resolution, spp, plane=False):
     from icemelt.render.pathtracer import PathTracer
     from icemelt.scene.render_schema import Render
 
@@ -122,9 +127,11 @@ def main(argv=None) -> int:
                     metavar=("W", "H"))
     ap.add_argument("--spp", type=int, default=64)
     ap.add_argument("--arch", default="cpu")
-    ap.add_argument("--quad", action="store_true",
-                    help="icemelt renders the 200 m ground square too (default: its analytic "
-                         "plane, which differs from the square only above its far edge)")
+    ap.add_argument("--analytic-ground", action="store_true",
+                    help="icemelt renders its analytic ground plane instead of the 200 m "
+                         "square Mitsuba gets (they differ only above the square's far edge)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="timed renders per renderer and scene, the best is shown (default 3)")
     ap.add_argument("--out", default=None, help="folder for the linear pictures (.npy)")
     args = ap.parse_args(argv)
     info = runtime.init(args.arch)
@@ -132,24 +139,34 @@ def main(argv=None) -> int:
     res = tuple(args.resolution)
     print(f"icemelt on {info.arch} ({info.threads or 'n/a'} CPU threads); Mitsuba "
           f"{getattr(mi, '__version__', 'absent')} {MITSUBA_VARIANT if mi else ''}; "
-          f"{res[0]}x{res[1]}, {args.spp} spp")
-    print(f"ground in icemelt: {'200 m square' if args.quad else 'analytic plane'}; means over "
-          f"all pixels, and (below) under the square's far edge, rows {ref.far_edge_row(res)}+")
+          f"{res[0]}x{res[1]}, {args.spp} spp; times are the best of {args.repeat} renders each")
+    ground_i = ("analytic plane z = 0" if args.analytic_ground
+                else f"{2 * ref.GROUND_HALF:g} m square (2 triangles)")
+    print(f"ground: icemelt {ground_i}; Mitsuba {2 * ref.GROUND_HALF:g} m square (2 triangles) "
+          f"(furnace: no ground); means over all pixels, and (below) under the square's far "
+          f"edge, rows {ref.far_edge_row(res)}+")
     print(f"{'scene':<13}{'icemelt s':>10}{'mitsuba s':>10}{'ratio':>7}"
           f"{'mean icemelt':>14}{'mean mitsuba':>14}{'diff %':>8}{'below %':>9}{'block rmse':>11}")
     if args.out:
         os.makedirs(args.out, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenes:
-            pt = icemelt_tracer(name, res, args.spp, not args.quad)
-            icemelt_render(icemelt_tracer(name, (32, 18), 1), 1)  # compiles the kernels
-            img_i, t_i = icemelt_render(pt, args.spp)
-            st_i = ref.image_stats(img_i)
-            line = f"{name:<13}{t_i:>10.2f}"
+            pt = icemelt_tracer(name, res, args.spp, args.analytic_ground)
+            icemelt_render(icemelt_tracer(name, (32, 18), 1, args.analytic_ground), 1)  # compiles
+            sc = None
             if mi is not None:
                 sc = mitsuba_scene(mi, name, res, args.spp, Path(tmp))
                 mitsuba_render(mi, sc, 1)  # JIT compile, not timed
-                img_m, t_m = mitsuba_render(mi, sc, args.spp)
+            t_i = t_m = float("inf")
+            for _ in range(max(1, args.repeat)):  # alternating, so load hits both alike
+                img_i, t = icemelt_render(pt, args.spp)
+                t_i = min(t_i, t)
+                if sc is not None:
+                    img_m, t = mitsuba_render(mi, sc, args.spp)
+                    t_m = min(t_m, t)
+            st_i = ref.image_stats(img_i)
+            line = f"{name:<13}{t_i:>10.2f}"
+            if sc is not None:
                 st_m = ref.image_stats(img_m)
                 diff = 100.0 * (st_i["mean"] / st_m["mean"] - 1.0)
                 below = 100.0 * (st_i["mean_below"] / st_m["mean_below"] - 1.0)

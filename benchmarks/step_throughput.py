@@ -6,8 +6,14 @@
     python benchmarks/step_throughput.py --arch cuda --particles 100000 1000000 --settle 0.2
 
 The cases and the timing method are in :mod:`icemelt.bench` (also behind
-``icemelt bench``): a dam break at spacing 0.01 m, h = 2 spacings, best of
-``--repeat`` windows of ``--steps`` steps after ``--warmup`` steps.
+``icemelt bench``): a dam break at spacing 0.01 m, h = 2 spacings; after ``--warmup``
+steps one window of ``--steps`` consecutive steps (default 120) is timed step by
+step, and the step time, the throughput and the per-stage milliseconds are medians
+over the window (a line says so where fewer than 100 steps were timed). A second
+line gives the neighbour sorts that ran inside the window (the skin scheme sorts
+only when the lists may have gone stale) and says so when none did: the sort is
+then in none of the figures. ``--json`` prints :func:`icemelt.bench.run_case`'s
+dict (median_ms, mean_ms, steps_timed, sorts_in_window, stage_ms medians, ...).
 """
 import argparse
 import json
@@ -15,15 +21,16 @@ import os
 import sys
 
 from icemelt import runtime
-from icemelt.bench import format_case, run_case
+from icemelt.bench import MIN_STEPS, format_case, run_case
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--particles", type=int, nargs="+", default=[50_000, 100_000, 250_000])
-    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--steps", type=int, default=120,
+                    help=f"timed steps, the medians are over them (default 120; fewer than "
+                         f"{MIN_STEPS} are run, and flagged)")
     ap.add_argument("--warmup", type=int, default=5)
-    ap.add_argument("--repeat", type=int, default=3, help="timed windows per case; the best is shown")
     ap.add_argument("--case", choices=["dam_break", "melt", "melt_rigid"], default="dam_break")
     ap.add_argument("--settle", type=float, default=0.0, metavar="T",
                     help="simulated seconds before timing (0.2: the dam break's developed flow)")
@@ -35,7 +42,7 @@ def main(argv=None) -> int:
     print(f"backend {info.arch}, {info.threads or 'n/a'} CPU threads, cpu_count {os.cpu_count()}"
           + (f", after {args.settle:g} s of simulated time" if args.settle else ""))
     for n in args.particles:
-        r = run_case(n, args.steps, args.warmup, args.repeat, args.case, settle=args.settle)
+        r = run_case(n, args.steps, args.warmup, args.case, settle=args.settle)
         print(json.dumps(r) if args.json else format_case(r))
         sys.stdout.flush()
     return 0

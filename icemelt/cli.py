@@ -123,8 +123,9 @@ def cmd_bench(args) -> int:
 
     info = _start_taichi(args.arch)
     print(f"backend {info.arch}, {info.threads or 'n/a'} CPU threads")
+    # the medians are over all the timed steps: --repeat windows of --steps, back to back
     for n in args.particles:
-        print(format_case(run_case(n, args.steps, warmup=5, repeat=args.repeat)), flush=True)
+        print(format_case(run_case(n, args.steps * args.repeat, warmup=5)), flush=True)
     return EXIT_OK
 
 

@@ -209,8 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
                            "N water particles (see docs/performance.md).")
     bench.add_argument("--particles", type=_frames, nargs="+", metavar="N",
                        default=[100_000], help="water particles per case (default: 100000)")
-    bench.add_argument("--steps", type=_frames, default=30, metavar="S",
-                       help="steps per timed window (default: 30)")
-    bench.add_argument("--repeat", type=_frames, default=3, metavar="R",
-                       help="timed windows per case, the fastest is shown (default: 3)")
+    bench.add_argument("--steps", type=_frames, default=120, metavar="S",
+                       help="timed steps per case; the figures are medians over them, with "
+                            "the sorts amortised (default: 120)")
+    bench.add_argument("--repeat", type=_frames, default=1, metavar="R",
+                       help="times --steps, back to back, all in the medians (default: 1)")
     return parser

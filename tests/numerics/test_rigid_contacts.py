@@ -163,9 +163,10 @@ def test_top_cube_slides_off_past_ice_friction_angle():
 
 def test_cube_on_support_in_air_presses_with_its_weight():
     """An ice cube on a solid support in still air (air.mass_scale 100): the contact force
-    on it over 0.1 s is its weight within 1% (measured +0.26%: air's gauge pressure at its
-    physical density on the top face, about 0.2%, the support sealing the bottom). With
-    the heavy air's pressure on the ice that pressure alone was about 20% of the weight."""
+    on it over 0.1 s is its weight within 1e-4 (measured +6.3e-6: the air's pair pressure
+    is its deviation from the hydrostatic reference, so ice feels no hydrostatic lift or
+    load from still air, docs/validation.md). With the heavy air's pressure on the ice
+    that pressure alone was about 20% of the weight."""
     sc_objects = [_box([0.1, 0.1, 0.1], [0.15, 0.15, 0.15]),
                   _box([0.15, 0.15, 0.1], [0.15, 0.15, 0.05], kind="solid")]
     sim = _sim(sc_objects, [0.3, 0.3, 0.35], air={"enabled": True, "temperature": 0.0})
@@ -179,7 +180,7 @@ def test_cube_on_support_in_air_presses_with_its_weight():
     m = 64 * float(sim.loaded.scene.materials.ice.density) * S ** 3
     assert int((sim.particles.to_numpy()["kind"] == KIND_ICE).sum()) == 64
     ratio = float(np.mean(forces, axis=0)[2] / (m * G))
-    assert abs(ratio - 1.0) < 0.01, ratio
+    assert abs(ratio - 1.0) < 1e-4, ratio
 
 
 def test_turned_body_keeps_its_lattice_across_a_checkpoint():
