@@ -44,8 +44,8 @@ def run_to(sim, t_end):
 def parcel(mass_scale, steps, spacing=0.025, T_p=60.0, T_a=20.0):
     """The parcel's predicted and measured accelerations (m/s^2) over ``steps`` steps."""
     from icemelt.scene import scene_from_dict
-    from icemelt.solver import Simulation
-    from icemelt.state import KIND_AIR
+    from icemelt.sim.solver import Simulation
+    from icemelt.core.state import KIND_AIR
 
     W, H = 0.3, 0.4
     sim = Simulation(scene_from_dict({
@@ -81,8 +81,8 @@ def parcel(mass_scale, steps, spacing=0.025, T_p=60.0, T_a=20.0):
 def support(mass_scale, air=True, spacing=0.025, t_settle=0.3, t_end=0.4):
     """Mean contact force on the cube over [t_settle, t_end] (N) against its weight (N)."""
     from icemelt.scene import scene_from_dict
-    from icemelt.solver import Simulation
-    from icemelt.state import KIND_ICE
+    from icemelt.sim.solver import Simulation
+    from icemelt.core.state import KIND_ICE
 
     sc = {"domain": {"lo": [0, 0, 0], "hi": [0.3, 0.3, 0.35]}, "spacing": spacing,
           "gravity": [0.0, 0.0, -G], "heat": {"enabled": False}, "rigid": {"enabled": True},

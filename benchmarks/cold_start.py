@@ -59,7 +59,7 @@ def _timed(self, *args, **kwargs):
 
 ki.Kernel.__call__ = _timed
 from icemelt import runtime
-from icemelt.cli import main
+from icemelt.app.cli import main
 rc = main(sys.argv[2:])
 compiled = runtime.compile_seconds()
 t_end = time.perf_counter() - T0

@@ -76,8 +76,8 @@ def scene(spacing, U, D, t_end, T_air, speedup, frozen, width):
 def run(spacing, U, D, windows, T_air, speedup, frozen, width):
     """Measured h (W/(m^2 K)) over each window (t0, t1) (s), with what the table shows."""
     from icemelt.scene import scene_from_dict
-    from icemelt.solver import Simulation
-    from icemelt.state import KIND_ICE
+    from icemelt.sim.solver import Simulation
+    from icemelt.core.state import KIND_ICE
 
     t_end = max(t1 for _, t1 in windows)
     sim = Simulation(scene_from_dict(scene(spacing, U, D, t_end, T_air, speedup, frozen, width)))

@@ -31,8 +31,8 @@ def main(argv=None) -> int:
     import taichi as ti
 
     from icemelt.scene import load_scene
-    from icemelt.solver import Simulation
-    from icemelt.state import KIND_AIR, KIND_WATER
+    from icemelt.sim.solver import Simulation
+    from icemelt.core.state import KIND_AIR, KIND_WATER
 
     sim = Simulation(load_scene(args.scene), profile=True)
     n, P = sim.n, sim.particles

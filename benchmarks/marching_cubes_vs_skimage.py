@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from skimage.measure import marching_cubes as skimage_marching_cubes
 
 from icemelt import runtime
-from icemelt.bench import time_ms as _ms
+from icemelt.app.bench import time_ms as _ms
 from icemelt.surface import extract_surface
 from icemelt.surface.field import particle_field
 from icemelt.surface.marching_cubes import marching_cubes

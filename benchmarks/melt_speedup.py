@@ -53,7 +53,7 @@ def run_to(sim, t_end):
 def melt_rate(spacing, speedup, window, t_ice, t_air):
     """Melted mass rate (kg/s) over ``window`` (t0, t1) (s), with what the table shows."""
     from icemelt.scene import scene_from_dict
-    from icemelt.solver import Simulation
+    from icemelt.sim.solver import Simulation
 
     sim = Simulation(scene_from_dict(cube_scene(spacing, speedup, t_ice, t_air)))
     m0 = sim.initial_ice_mass
@@ -75,7 +75,7 @@ def melt_rate(spacing, speedup, window, t_ice, t_air):
 def warming_rate(spacing, speedup, duration, t_ice, t_air):
     """Mean ice temperature rise rate (K/s) over [0, duration] (s) of a cube at t_ice."""
     from icemelt.scene import scene_from_dict
-    from icemelt.solver import Simulation
+    from icemelt.sim.solver import Simulation
 
     sim = Simulation(scene_from_dict(cube_scene(spacing, speedup, t_ice, t_air)))
     T0 = sim.diagnostics()["mean_temperature"]["ice"]

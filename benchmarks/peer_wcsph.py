@@ -16,7 +16,7 @@ the peer does not run on the CPU backend: its grid sort calls Taichi's
 ``PrefixSumExecutor``, which raises on anything but CUDA and Vulkan; there the script
 swaps in its own serial prefix sum (:class:`SerialPrefixSum`; the header line says so).
 
-The case is :func:`icemelt.bench.dam_break`: a cube of ``side = round(n^(1/3))``
+The case is :func:`icemelt.app.bench.dam_break`: a cube of ``side = round(n^(1/3))``
 particles a side at spacing s = 0.01 m in one corner of a tank 2.5 x 1 x 1.4 times the
 cube, gravity -z. In the peer the spacing is its particle diameter (``particleRadius``
 = s / 2) and its support radius 4 r = 2 s is icemelt's h = 2 spacings; its walls are a
@@ -27,7 +27,7 @@ icemelt puts its first particle). Its own parameters are kept: rho0 1000, stiffn
 step is ``--dt`` (default 2e-4 s: its shipped scenes' 4e-4 s at r = 0.01, scaled to
 r = 0.005). It has no wall particles, so every particle counted moves.
 
-Timing as :func:`icemelt.bench.run_case`: ``--warmup`` steps (JIT compilation), then
+Timing as :func:`icemelt.app.bench.run_case`: ``--warmup`` steps (JIT compilation), then
 ``--settle`` simulated seconds (0.2: the collapsed column, the developed flow), then the
 the median over ``--steps`` steps, each ended by ``ti.sync()`` (the peer sorts
 every step, so no step is unlike the others).
@@ -97,7 +97,7 @@ class SerialPrefixSum:
 
 
 def dam_break_config(n_water: int, spacing: float, dt: float) -> dict:
-    """The peer's scene (its JSON layout) of :func:`icemelt.bench.dam_break` (n_water)."""
+    """The peer's scene (its JSON layout) of :func:`icemelt.app.bench.dam_break` (n_water)."""
     side = max(4, round(n_water ** (1.0 / 3.0)))
     a = side * spacing
     pad = 2.0 * spacing   # the peer's padding: its support radius, 4 r = 2 s

@@ -31,8 +31,8 @@ from icemelt import runtime
 def plume(spacing, t_end, every, T_room=30.0, T_heater=60.0):
     """Rows of the plume's measures every ``every`` s up to ``t_end`` (s)."""
     from icemelt.scene import scene_from_dict
-    from icemelt.solver import Simulation
-    from icemelt.state import KIND_AIR
+    from icemelt.sim.solver import Simulation
+    from icemelt.core.state import KIND_AIR
 
     W, H = 0.25, 0.4
     lo, hi = (0.075, 0.075, 0.15), (0.175, 0.175, 0.2)
@@ -68,8 +68,8 @@ def plume(spacing, t_end, every, T_room=30.0, T_heater=60.0):
 def parcel(spacing, t_end, every, T_p=60.0, T_a=20.0):
     """Rows of the parcel's rise every ``every`` s up to ``t_end`` (s)."""
     from icemelt.scene import scene_from_dict
-    from icemelt.solver import Simulation
-    from icemelt.state import KIND_AIR
+    from icemelt.sim.solver import Simulation
+    from icemelt.core.state import KIND_AIR
 
     W, H = 0.3, 0.4
     sim = Simulation(scene_from_dict({

@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from icemelt import runtime
-from icemelt.state import KIND_ICE, KIND_WATER
+from icemelt.core.state import KIND_ICE, KIND_WATER
 
 ICE_LO, ICE_HI = (0.15, 0.15, 0.03), (0.35, 0.35, 0.23)
 POOL_LO, POOL_HI = (-0.05, -0.0, 0.0), (0.55, 0.5, 0.08)

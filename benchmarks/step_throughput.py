@@ -5,14 +5,14 @@
     python benchmarks/step_throughput.py --particles 100000 --settle 0.2   # developed flow
     python benchmarks/step_throughput.py --arch cuda --particles 100000 1000000 --settle 0.2
 
-The cases and the timing method are in :mod:`icemelt.bench` (also behind
+The cases and the timing method are in :mod:`icemelt.app.bench` (also behind
 ``icemelt bench``): a dam break at spacing 0.01 m, h = 2 spacings; after ``--warmup``
 steps one window of ``--steps`` consecutive steps (default 120) is timed step by
 step, and the step time, the throughput and the per-stage milliseconds are medians
 over the window (a line says so where fewer than 100 steps were timed). A second
 line gives the neighbour sorts that ran inside the window (the skin scheme sorts
 only when the lists may have gone stale) and says so when none did: the sort is
-then in none of the figures. ``--json`` prints :func:`icemelt.bench.run_case`'s
+then in none of the figures. ``--json`` prints :func:`icemelt.app.bench.run_case`'s
 dict (median_ms, mean_ms, steps_timed, sorts_in_window, stage_ms medians, ...).
 """
 import argparse
@@ -21,7 +21,7 @@ import os
 import sys
 
 from icemelt import runtime
-from icemelt.bench import MIN_STEPS, format_case, run_case
+from icemelt.app.bench import MIN_STEPS, format_case, run_case
 
 
 def main(argv=None) -> int:

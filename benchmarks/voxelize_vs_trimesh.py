@@ -14,7 +14,7 @@ import numpy as np
 import trimesh
 
 from icemelt import runtime
-from icemelt.bench import time_ms as _ms
+from icemelt.app.bench import time_ms as _ms
 from icemelt.geometry.voxelize import voxelize
 
 

@@ -1,16 +1,16 @@
 """``python -m icemelt`` (and the ``icemelt`` script) runs the command line
-(:func:`icemelt.cli.main`), with stop signals handled from the very start: a Ctrl-C
+(:func:`icemelt.app.cli.main`), with stop signals handled from the very start: a Ctrl-C
 or SIGTERM while the libraries are still being imported prints one line and exits
 with 128 + the signal's number."""
 import sys
 
-from icemelt.interrupt import Interrupted, signals_raise
+from icemelt.app.interrupt import Interrupted, signals_raise
 
 
 def main() -> int:
     with signals_raise():
         try:
-            from icemelt.cli import main as cli_main
+            from icemelt.app.cli import main as cli_main
 
             return cli_main()
         except Interrupted as e:  # while importing (cli_main reports its own)

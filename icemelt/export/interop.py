@@ -16,6 +16,7 @@ from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from icemelt.export.errors import ExportError
 from icemelt.io.atomic import named_errors
 
 log = logging.getLogger(__name__)
@@ -24,14 +25,10 @@ log = logging.getLogger(__name__)
 INTEROP_FORMATS = ("usd", "vtk")
 
 
-class ExportError(ValueError):
-    """An export format cannot be written as asked (message is one line)."""
-
-
 def solid_meshes(loaded) -> List[Tuple[str, object]]:
     """(name, trimesh.Trimesh in world coordinates, m) of every solid object; the name
     is the object's ``name`` or ``object<index>``."""
-    from icemelt.builder import object_mesh
+    from icemelt.sim.builder import object_mesh
 
     out = []
     for i, (obj, path) in enumerate(zip(loaded.scene.objects, loaded.mesh_paths())):

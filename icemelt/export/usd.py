@@ -36,7 +36,7 @@ from typing import Dict, Iterable, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-from icemelt.export.interop import ExportError
+from icemelt.export.errors import ExportError
 
 log = logging.getLogger(__name__)
 
@@ -207,7 +207,7 @@ class UsdStageWriter:
         self._lights()
 
     def _kind_names(self):
-        from icemelt.state import KIND_NAMES
+        from icemelt.core.state import KIND_NAMES
 
         return self.Vt.StringArray(list(KIND_NAMES))
 

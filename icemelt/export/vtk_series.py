@@ -23,7 +23,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from icemelt.export.interop import ExportError
+from icemelt.export.errors import ExportError
 from icemelt.io.atomic import atomic_file, atomic_write
 
 log = logging.getLogger(__name__)

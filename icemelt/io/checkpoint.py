@@ -1,6 +1,6 @@
 """``checkpoint.npz``: the full state of a run, enough to continue it bit for bit.
 
-The file holds :meth:`icemelt.solver.Simulation.state_dict` (numpy arrays and
+The file holds :meth:`icemelt.sim.solver.Simulation.state_dict` (numpy arrays and
 scalars) plus ``format_version``. It is written through a temporary file in the same
 folder and ``os.replace``, so a run killed while writing keeps the previous
 checkpoint intact. Reading checks every array (:func:`validate_state`) before the
@@ -89,7 +89,7 @@ def validate_state(data: Mapping) -> str:
     """What is wrong with a checkpoint's arrays (name -> numpy array), or "" when they
     can be loaded: shapes (N, 3) / (N,) alike, integer kinds 0..3 and indices, finite
     floats, non-negative masses, frame and steps >= 0, time >= 0, dt > 0."""
-    from icemelt.state import KIND_NAMES
+    from icemelt.core.state import KIND_NAMES
 
     n = None
     for name, (tail, kind, lowest) in _PER_PARTICLE.items():

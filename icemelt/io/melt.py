@@ -15,11 +15,12 @@ from typing import Callable, Dict, Optional
 import numpy as np
 
 from icemelt.io.run_dir import PARTICLES_DIR, SCENE_FILE, RunDirError, read_scene_data
-from icemelt.state import KIND_ICE
+from icemelt.core.state import KIND_ICE
 
 
 def model_latent_heat(run_root) -> float:
-    """L / heat.melt_speedup (J/kg) from the run's scene.yaml (icemelt.materials.latent_heat)."""
+    """L / heat.melt_speedup (J/kg) from the run's scene.yaml
+    (icemelt.sim.materials.latent_heat)."""
     data = read_scene_data(run_root)
     try:
         heat = data["heat"]

@@ -25,7 +25,7 @@ from typing import Dict, Tuple
 import numpy as np
 
 from icemelt.io.atomic import atomic_write
-from icemelt.state import KIND_NAMES
+from icemelt.core.state import KIND_NAMES
 
 #: Arrays copied from ``Particles.to_numpy()`` into a frame file.
 NPZ_FIELDS = ("x", "v", "kind", "obj", "rho", "p", "T", "h")

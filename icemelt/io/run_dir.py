@@ -1,4 +1,4 @@
-"""The folder of one run, ``<out>/<scene name>/`` (DESIGN.md section 1).
+"""The folder of one run, ``<out>/<scene name>/`` (docs/cli.md, "Run folder").
 
 Layout::
 

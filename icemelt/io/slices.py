@@ -23,7 +23,7 @@ from typing import List, Optional, Sequence, Tuple
 import numpy as np
 
 from icemelt.io.run_dir import PARTICLES_DIR, SCENE_FILE, RunDirError, read_scene_data
-from icemelt.state import KIND_AIR, KIND_ICE, KIND_NAMES
+from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_NAMES
 
 log = logging.getLogger(__name__)
 

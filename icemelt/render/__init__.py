@@ -1,6 +1,6 @@
-"""Pictures of a run (DESIGN.md section 4).
+"""Pictures of a run (docs/rendering.md).
 
-* :mod:`icemelt.render.pathtracer` -- the Taichi path tracer: camera, LBVH over the
+* :mod:`icemelt.render.pathtracer` -- the Taichi path tracer: camera, BVH over the
   frame's triangles, dielectric ice and water, sky and sun, tone mapping;
 * :mod:`icemelt.render.raster` -- GGUI offscreen previews of particles;
 * :mod:`icemelt.render.frames` -- frame PNGs, video.mp4, surface meshes per frame and

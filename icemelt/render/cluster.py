@@ -141,7 +141,7 @@ def render_on_cluster(run_root, address: Optional[str] = None, *, mode: Optional
     scene = loaded.scene
     if mode is None:
         mode = scene.render.mode if scene.render.mode != "none" else "path"
-    from icemelt.builder import object_meshes
+    from icemelt.sim.builder import object_meshes
 
     meshes = object_meshes(loaded)
     own = not ray.is_initialized()

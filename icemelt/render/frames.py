@@ -1,6 +1,6 @@
 """Pictures and meshes of a run: frame PNGs, ``video.mp4``, per-kind surface meshes.
 
-Files, in the run folder (DESIGN.md section 1)::
+Files, in the run folder (docs/cli.md, "Run folder")::
 
     frames/00000.png        one picture per output frame (8-bit sRGB PNG)
     video.mp4               the frames at scene.time.fps / output.every, H.264 (imageio-ffmpeg),
@@ -166,7 +166,7 @@ def static_meshes(loaded, meshes: Optional[Sequence] = None) -> List[Tuple[objec
     coordinates (solids do not move, so they are built once per run). ``meshes``: the
     objects' world meshes as the model builder loaded them (loaded here if None)."""
     if meshes is None:
-        from icemelt.builder import object_meshes
+        from icemelt.sim.builder import object_meshes
 
         meshes = object_meshes(loaded)
     return [(m, "solid") for obj, m in zip(loaded.scene.objects, meshes) if obj.kind == "solid"]
@@ -196,7 +196,7 @@ def check_picture_memory(resolution: Sequence[int], mode: str) -> int:
     """Host bytes the pictures of ``resolution`` (w, h) need in ``mode``; raises
     RenderError before anything is allocated when that is more than 90 % of the memory
     the system has available. Samples per pixel need no memory (they accumulate)."""
-    from icemelt.limits import PATH_TRACER_BYTES, PIXEL_BYTES, available_memory_bytes, gib
+    from icemelt.sim.limits import PATH_TRACER_BYTES, PIXEL_BYTES, available_memory_bytes, gib
 
     w, h = (int(v) for v in resolution)
     need = (PIXEL_BYTES * w * h + PATH_TRACER_BYTES if mode == "path"
@@ -365,7 +365,7 @@ def load_run(run_root):
 def _read_npz(path) -> Dict[str, np.ndarray]:
     """x (N, 3), kind (N,) and obj (N,) of a particle file; raises RenderError naming
     the file when it is truncated, not an npz archive or holds other arrays."""
-    from icemelt.state import KIND_NAMES
+    from icemelt.core.state import KIND_NAMES
 
     try:
         with np.load(path, allow_pickle=False) as d:

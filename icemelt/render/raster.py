@@ -18,7 +18,7 @@ import numpy as np
 import taichi as ti
 
 from icemelt.render.pathtracer.camera import camera_frame
-from icemelt.state import KIND_ICE, KIND_SOLID, KIND_WATER
+from icemelt.core.state import KIND_ICE, KIND_SOLID, KIND_WATER
 
 log = logging.getLogger(__name__)
 

@@ -1,1 +1,2 @@
-"""Rigid-body ice (DESIGN.md section 3, stage 7): bodies, contacts, integration."""
+"""Rigid-body ice: bodies, contacts, integration (the rigid stage of docs/architecture.md,
+"The step"; docs/model.md)."""

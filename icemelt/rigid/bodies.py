@@ -1,4 +1,4 @@
-"""Particle-based rigid bodies of ice (Tanaka, Sakai & Koshizuka 2007; DESIGN.md stage 7).
+"""Particle-based rigid bodies of ice (Tanaka, Sakai & Koshizuka 2007; docs/model.md).
 
 Each ice object, and each connected piece of one, is a rigid body made of its
 particles. A body keeps its index for life: the ice objects start as bodies 0, 1, ...
@@ -47,7 +47,7 @@ from icemelt.rigid.contact import RigidParams, face_bit
 from icemelt.rigid.integrate import angular_velocity, quat_to_matrix
 from icemelt.rigid.pieces import DETACHED, LIVE_BODIES, N_PIECES, NEXT_ID, Pieces
 from icemelt.rigid.substeps import BodyMotion
-from icemelt.state import KIND_ICE, KIND_SOLID
+from icemelt.core.state import KIND_ICE, KIND_SOLID
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +56,7 @@ MarkAcc = ti.types.struct(stamp=ti.i32, occupied=ti.i32, b=ti.i32, r0=ti.math.ve
 
 @ti.data_oriented
 class RigidBodies(BodyMotion):
-    """Rigid ice bodies over :class:`~icemelt.state.Particles`; uses the neighbour
+    """Rigid ice bodies over :class:`~icemelt.core.state.Particles`; uses the neighbour
     lists of the step (ice particles must gather them: ``SPHParams.gather_static``).
     Writes max |v|^2, NaN/inf and escaped particles into the step guard. ``n_ice``: the
     particles that can be ice (see the module docstring)."""
@@ -289,11 +289,6 @@ class RigidBodies(BodyMotion):
                 force = True
         self._rebuild(n, force)
         self._built = True
-
-    @property
-    def n_bodies(self) -> int:
-        """Bodies that have particles (reads the count of the last step back)."""
-        return int(self.counter[LIVE_BODIES])
 
     # -- one step ---------------------------------------------------------------------------
     @ti.kernel

@@ -1,4 +1,5 @@
-"""Connected pieces of rigid ice bodies and their body indices (DESIGN.md stage 7).
+"""Connected pieces of rigid ice bodies and their body indices (the rigid stage of
+docs/architecture.md, "The step"; docs/model.md).
 
 Two ice particles of one body are connected when they are face or edge neighbours on
 the lattice (closer than 1.5 spacings). Labels start as each particle's own index and
@@ -17,7 +18,7 @@ import math
 
 import taichi as ti
 
-from icemelt.state import KIND_ICE
+from icemelt.core.state import KIND_ICE
 
 LabelAcc = ti.types.struct(l=ti.i32, b=ti.i32)
 #: Particles each thread of the blocked prefix sum walks serially.

@@ -1,4 +1,5 @@
-"""The motion of rigid ice bodies on sub-steps of the fluid step (DESIGN.md stage 7).
+"""The motion of rigid ice bodies on sub-steps of the fluid step (the rigid stage of
+docs/architecture.md, "The step"; docs/model.md).
 
 Contact springs stiff enough to hold a body need steps of 0.1 sqrt(m_p / k); the fluid
 needs far longer ones (the sound-speed limit). So the rigid stage takes
@@ -29,12 +30,12 @@ another body in their neighbour list), or over the bodies.
 """
 import taichi as ti
 
-from icemelt.guard import BAD_RIGID, ESCAPED_RIGID, V2_RIGID
+from icemelt.core.guard import BAD_RIGID, ESCAPED_RIGID, V2_RIGID
 from icemelt.rigid.contact import (contact_force, face_contact_force, face_normal, face_weight,
                                    patch_inverse_mass, point_inverse_mass)
 from icemelt.rigid.integrate import advance_orientation, angular_velocity, quat_to_matrix
 from icemelt.rigid.pieces import LIVE_BODIES
-from icemelt.state import KIND_ICE, KIND_SOLID
+from icemelt.core.state import KIND_ICE, KIND_SOLID
 
 ContactAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, u=ti.math.vec3, r=ti.math.vec3,
                              arm=ti.math.vec3, w=ti.f32, inv=ti.f32, b=ti.i32, dt=ti.f32)

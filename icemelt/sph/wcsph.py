@@ -55,11 +55,11 @@ from typing import Tuple
 
 import taichi as ti
 
-from icemelt.guard import A2_FLUID, BAD_FLUID, D2_MOVED, D_NEG, D_POS, V2_FLUID
+from icemelt.core.guard import A2_FLUID, BAD_FLUID, D2_MOVED, D_NEG, D_POS, V2_FLUID
 from icemelt.sph.kernels import cubic, cubic_grad, cubic_masked
 from icemelt.sph.pressure import linear_eos
 from icemelt.sph.viscosity import pair_mean_viscous_force
-from icemelt.state import KIND_AIR, KIND_ICE, KIND_SOLID, KIND_WATER
+from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_SOLID, KIND_WATER
 from icemelt.sph.air import air_rest_density, buoyancy_acceleration
 
 WallAcc = ti.types.struct(w=ti.f32, pw=ti.f32, rw=ti.math.vec3, bw=ti.f32)
@@ -110,12 +110,12 @@ class SPHParams:
 
 @ti.data_oriented
 class WCSPH:
-    """Weakly compressible SPH over a :class:`~icemelt.state.Particles` set.
+    """Weakly compressible SPH over a :class:`~icemelt.core.state.Particles` set.
 
     Rest densities and viscosities come from the materials table
-    (:class:`icemelt.materials.MaterialFields`). The force and integration passes write
+    (:class:`icemelt.sim.materials.MaterialFields`). The force and integration passes write
     max |a|^2, max |v|^2 and the count of NaN/inf particles into the step guard
-    (:class:`icemelt.guard.StepGuard`), which the solver reads once per step.
+    (:class:`icemelt.core.guard.StepGuard`), which the solver reads once per step.
     ``heat`` (optional) is called as ``heat.prepare(i)`` in the density pass.
     """
 
@@ -244,7 +244,7 @@ class WCSPH:
     @ti.func
     def lends_list(self, i):
         """Whether particle i's candidates are lent to the list-less particles among them
-        (:meth:`icemelt.neighbors.NeighborGrid.collect`), so that each boundary particle
+        (:meth:`icemelt.core.neighbors.NeighborGrid.collect`), so that each boundary particle
         without a list finds the fluid within h + skin for its pressure: the fluid's
         are, where such particles can be among its candidates. The domain walls lie
         beyond the box's inner faces, so without list-less objects only the fluid within
@@ -372,7 +372,7 @@ class WCSPH:
         With a neighbour skin, also bounds the displacements of all particles (rigid ice
         included, placed by the rigid stage before this) since the neighbour candidates
         were collected: their largest length and the box they lie in (guard slots
-        D2_MOVED, D_POS, D_NEG; :func:`icemelt.candidates.lists_stale`)."""
+        D2_MOVED, D_POS, D_NEG; :func:`icemelt.core.candidates.lists_stale`)."""
         self.guard.reset(V2_FLUID)
         self.guard.reset(BAD_FLUID)
         if ti.static(self.grid.max_candidates > 0):

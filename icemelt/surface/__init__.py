@@ -11,7 +11,7 @@ from typing import Dict, Iterable, Mapping
 import numpy as np
 import trimesh
 
-from icemelt.state import KIND_BY_NAME
+from icemelt.core.state import KIND_BY_NAME
 from icemelt.surface.field import MIN_WEIGHT, RADIUS, GridField, particle_field
 # Imported under another name: icemelt.surface.marching_cubes stays the module.
 from icemelt.surface.marching_cubes import marching_cubes as _marching_cubes

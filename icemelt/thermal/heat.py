@@ -24,7 +24,7 @@ would be unstable for the air (HEAT_DT_COEFF s^2 / (2 alpha_air dt), never reach
 the steps of a moving flow).
 
 Per-kind constants come from the simulation's materials table
-(:class:`icemelt.materials.MaterialFields`): conductivity k (W/(m K)), heat capacity
+(:class:`icemelt.sim.materials.MaterialFields`): conductivity k (W/(m K)), heat capacity
 c (J/(kg K)), rest density of the momentum equation (kg/m^3, used for particle
 volumes) and the thermal-mass factor (thermal mass / mass: 1, except for air whose
 particles are heavier in the momentum equation only).
@@ -35,11 +35,11 @@ from dataclasses import dataclass
 import taichi as ti
 
 from icemelt.sph.kernels import cubic_grad, lap_factor
-from icemelt.state import FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR, KIND_ICE, KIND_WATER
+from icemelt.core.state import FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR, KIND_ICE, KIND_WATER
 from icemelt.sph.air import air_rest_density
 from icemelt.thermal.conduction import harmonic_mean, pair_heat_flow
 from icemelt.thermal.phase import next_kind, temperature_of
-from icemelt.timestep import HEAT_DT_COEFF
+from icemelt.core.timestep import HEAT_DT_COEFF
 
 HeatAcc = ti.types.struct(q=ti.f32, T=ti.f32, k=ti.f32, vol=ti.f32, kind=ti.i32, e=ti.f32,
                           dt=ti.f32, touch=ti.i32)
@@ -62,7 +62,7 @@ class ThermalParams:
 
 @ti.data_oriented
 class HeatSolver:
-    """Conduction and phase change over :class:`~icemelt.state.Particles`; uses the
+    """Conduction and phase change over :class:`~icemelt.core.state.Particles`; uses the
     neighbour lists gathered by the density pass of the same step."""
 
     def __init__(self, particles, grid, h: float, params: ThermalParams, materials, guard):

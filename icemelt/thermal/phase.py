@@ -1,4 +1,5 @@
-"""Enthalpy method for melting and freezing (DESIGN.md section 3, stage 6).
+"""Enthalpy method for melting and freezing (the phase stage of docs/architecture.md,
+"The step"; docs/model.md).
 
 Each particle carries its specific enthalpy h (J/kg), measured from ice at the
 melting point T_m:
@@ -16,7 +17,7 @@ liquid and its temperature follows h = L + c_water (T - T_m) below T_m as well
 import numpy as np
 import taichi as ti
 
-from icemelt.state import KIND_ICE, KIND_WATER
+from icemelt.core.state import KIND_ICE, KIND_WATER
 
 
 def enthalpy_np(kind: np.ndarray, T: np.ndarray, c: np.ndarray, latent: float, t_melt: float) -> np.ndarray:

@@ -29,7 +29,7 @@ PROLOGUE = textwrap.dedent("""
 
 SCRIPT = PROLOGUE + textwrap.dedent("""
     from icemelt.scene import scene_from_dict
-    from icemelt.solver import Simulation
+    from icemelt.sim.solver import Simulation
     from icemelt.geometry.voxelize import voxelize
     from icemelt.geometry.primitives import primitive_mesh
     from icemelt.scene.schema import Sphere
@@ -55,7 +55,7 @@ SCRIPT = PROLOGUE + textwrap.dedent("""
 #: a stage does.
 FULL_SCRIPT = PROLOGUE + textwrap.dedent("""
     from icemelt.scene import scene_from_dict
-    from icemelt.solver import Simulation
+    from icemelt.sim.solver import Simulation
     scene = {"domain": {"lo": [0, 0, 0], "hi": [0.2, 0.2, 0.24]}, "spacing": 0.02,
              "water_blocks": [{"lo": [0, 0, 0], "hi": [0.2, 0.2, 0.08], "temperature": 20.0}],
              "objects": [{"name": "support", "kind": "solid", "temperature": 20.0,

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from icemelt.scene import scene_from_dict
-from icemelt.solver import Simulation
-from icemelt.state import KIND_AIR, KIND_ICE
+from icemelt.sim.solver import Simulation
+from icemelt.core.state import KIND_AIR, KIND_ICE
 
 G = 9.81
 THETA = 1.0 / 273.15

@@ -2,8 +2,8 @@
 import numpy as np
 
 from icemelt.scene import scene_from_dict
-from icemelt.solver import Simulation
-from icemelt.state import KIND_WATER
+from icemelt.sim.solver import Simulation
+from icemelt.core.state import KIND_WATER
 
 S = 0.02          # spacing (m)
 N_CUBE = 10       # cube edge in particles

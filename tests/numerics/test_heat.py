@@ -7,8 +7,8 @@ from scipy.optimize import brentq
 from scipy.special import erf
 
 from icemelt.scene import scene_from_dict
-from icemelt.solver import Simulation
-from icemelt.state import KIND_AIR, KIND_WATER
+from icemelt.sim.solver import Simulation
+from icemelt.core.state import KIND_AIR, KIND_WATER
 
 WATER = {"density": 999.84, "viscosity": 1.79e-3, "conductivity": 0.561, "heat_capacity": 4218.0}
 

@@ -7,12 +7,12 @@ import dataclasses
 
 import numpy as np
 
-from icemelt.bench import dam_break
-from icemelt.builder import build_model
+from icemelt.app.bench import dam_break
+from icemelt.sim.builder import build_model
 from icemelt.scene import scene_from_dict
-from icemelt.solver import Simulation
+from icemelt.sim.solver import Simulation
 from icemelt.sph.kernels import cubic_np
-from icemelt.state import KIND_AIR, KIND_SOLID, KIND_WATER
+from icemelt.core.state import KIND_AIR, KIND_SOLID, KIND_WATER
 
 
 def _dam(n=1000):

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from icemelt.scene import scene_from_dict
-from icemelt.solver import Simulation
-from icemelt.state import KIND_ICE, KIND_WATER
+from icemelt.sim.solver import Simulation
+from icemelt.core.state import KIND_ICE, KIND_WATER
 
 G = 9.81
 S = 0.025
@@ -278,7 +278,7 @@ def test_body_shot_through_wall_stops_the_run():
     """A cube thrown at a wall at 60 m/s overruns the contact springs (which store at
     most k d^2 / 2 a particle, enough for about 16 m/s here) and leaves the domain: the
     run stops with a blow-up naming the rigid stage instead of losing the body."""
-    from icemelt.solver import SimulationBlowUp
+    from icemelt.sim.solver import SimulationBlowUp
 
     sim = _sim([_box([0.1, 0.1, 0.1], [0.15, 0.15, 0.15])], [0.3, 0.3, 0.3], gravity=(0, 0, 0))
     p = sim.particles.to_numpy()

@@ -2,10 +2,10 @@
 is used."""
 import pytest
 
-from icemelt.neighbors import lattice_neighbor_count, neighbor_capacity
+from icemelt.core.neighbors import lattice_neighbor_count, neighbor_capacity
 from icemelt.scene import scene_from_dict
 from icemelt.scene.load import SceneError
-from icemelt.solver import MAX_NEIGHBORS, Simulation
+from icemelt.sim.solver import MAX_NEIGHBORS, Simulation
 
 
 def test_capacity_covers_the_lattice_neighbourhood():

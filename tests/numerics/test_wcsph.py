@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from icemelt.scene import load_scene, scene_from_dict
-from icemelt.solver import Simulation
-from icemelt.state import KIND_WATER
+from icemelt.sim.solver import Simulation
+from icemelt.core.state import KIND_WATER
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
 RHO0 = 999.84

@@ -14,11 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from icemelt.materials import latent_heat
+from icemelt.sim.materials import latent_heat
 from icemelt.scene import load_scene
 from icemelt.scene.schema import Scene
-from icemelt.solver import Simulation, plan
-from icemelt.state import KIND_ICE
+from icemelt.sim.builder import build_model
+from icemelt.sim.solver import Simulation
+from icemelt.core.state import KIND_ICE
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENE = ROOT / "scenes" / "dinosaur.yaml"
@@ -48,7 +49,7 @@ def test_thin_parts_melt_before_the_torso():
     names = [o.name for o in loaded.scene.objects]
     obj = names.index("dinosaur")
     offset = np.asarray(loaded.scene.objects[obj].position, np.float64)
-    sim = Simulation(loaded, plan(loaded))
+    sim = Simulation(loaded, build_model(loaded))
     latent = latent_heat(loaded.scene)
 
     def ice(p):

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from icemelt.scene import load_scene
-from icemelt.solver import Simulation, plan
+from icemelt.sim.builder import build_model
+from icemelt.sim.solver import Simulation
 
 SCENES = sorted((Path(__file__).resolve().parents[2] / "scenes").glob("*.yaml"))
 
@@ -17,7 +18,7 @@ def test_there_are_scenes():
 @pytest.mark.parametrize("path", SCENES, ids=[p.stem for p in SCENES])
 def test_scene_runs_a_few_steps(path):
     loaded = load_scene(path)
-    pl = plan(loaded)
+    pl = build_model(loaded)
     assert pl.built.counts["water"] + pl.built.counts["ice"] > 0
     sim = Simulation(loaded, pl)
     m0 = sim.diagnostics()["total_mass"]

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from icemelt import cli
+from icemelt.app import cli
 from interop_scene import SCENE
 from optional import skip_unless_required
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from icemelt import cli
+from icemelt.app import cli
 from icemelt.io import read_log
 from icemelt.io.checkpoint import CheckpointError, read_checkpoint, write_checkpoint
 from icemelt.scene import load_scene
@@ -122,7 +122,7 @@ def test_checkpoint_every_and_nothing_to_do(tmp_path, capsys, monkeypatch):
 
 
 def _inject_nan_after(monkeypatch, frame: int):
-    from icemelt.solver import Simulation
+    from icemelt.sim.solver import Simulation
 
     real = Simulation.advance_frame
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from icemelt import cli
+from icemelt.app import cli
 from icemelt.io import read_log, read_ply
 from icemelt.scene import load_scene
 
@@ -153,10 +153,10 @@ def test_shipped_default_scene_location():
 
 def test_check_prints_plan_counts(tmp_path, capsys, monkeypatch):
     from icemelt import runtime
-    from icemelt.solver import plan
+    from icemelt.sim.builder import build_model
 
     scene = _scene(tmp_path)
-    p = plan(load_scene(scene))
+    p = build_model(load_scene(scene))
 
     # Taichi already runs on the CPU: check must reuse it, not restart it
     def no_restart(*a, **k):
@@ -186,7 +186,7 @@ def test_blow_up_exits_3_and_keeps_files(tmp_path, capsys):
 
 
 def test_interrupt_exits_130_and_keeps_log(tmp_path, capsys, monkeypatch):
-    from icemelt.solver import Simulation
+    from icemelt.sim.solver import Simulation
 
     real = Simulation.advance_frame
 
@@ -239,7 +239,7 @@ def test_python_m_icemelt_subprocess(tmp_path):
 
 
 def test_bench_prints_a_throughput_line(capsys):
-    from icemelt.cli import main
+    from icemelt.app.cli import main
 
     assert main(["bench", "--particles", "1000", "--steps", "2", "--repeat", "1", "--arch", "cpu"]) == 0
     out = capsys.readouterr().out.strip().splitlines()

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from icemelt import cli
+from icemelt.app import cli
 from tiny_scene import TINY
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from icemelt import cli
+from icemelt.app import cli
 from icemelt.io import read_log
 from icemelt.io.checkpoint import read_checkpoint
 from tiny_scene import TINY
@@ -359,7 +359,7 @@ def test_frames_file_in_the_way_is_exit_2(tmp_path, capsys, command):
 
 def test_resolution_is_bounded_by_the_parser_and_by_memory(tmp_path, capsys, monkeypatch):
     """Bug: --resolution 1000000 1000000 was accepted by the parser."""
-    from icemelt import limits
+    from icemelt.sim import limits
 
     scene = _scene(tmp_path)
     assert cli.main(["run", str(scene), "--out", str(tmp_path / "o"), "-q", "--render",

@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from icemelt import cli, runtime
+from icemelt import runtime
+from icemelt.app import cli
 from tiny_scene import TINY
 from icemelt.io import RunDir, RunDirError, read_log
 from icemelt.io.checkpoint import CheckpointError, read_checkpoint, write_checkpoint
@@ -151,7 +152,7 @@ def test_signal_in_frame_loop_checkpoints_and_exits_128_plus(tmp_path, sig):
     assert 1 <= ck["frame"] < 400 and read_log(run / "log.jsonl")[-1]["frame"] == ck["frame"]
 
 
-# A child that raises one signal at a chosen point of start-up: while icemelt.cli is
+# A child that raises one signal at a chosen point of start-up: while icemelt.app.cli is
 # imported, while the model is built, or while the run folder is opened.
 _KICK = textwrap.dedent("""
     import importlib.abc, os, sys
@@ -160,7 +161,7 @@ _KICK = textwrap.dedent("""
 
     class Kick(importlib.abc.MetaPathFinder):
         def find_spec(self, name, path, target=None):
-            if name == "icemelt.cli":
+            if name == "icemelt.app.cli":
                 sys.meta_path.remove(self)
                 kick()
             return None
@@ -168,8 +169,8 @@ _KICK = textwrap.dedent("""
     if point == "import":
         sys.meta_path.insert(0, Kick())
     else:
-        import icemelt.builder, icemelt.io.run_dir
-        cls, attr = {"build": (icemelt.builder.ModelBuilder, "finalize"),
+        import icemelt.sim.builder, icemelt.io.run_dir
+        cls, attr = {"build": (icemelt.sim.builder.ModelBuilder, "finalize"),
                      "open": (icemelt.io.run_dir.RunDir, "write_scene")}[point]
         real = getattr(cls, attr)
         def kicked(*a, **k):

@@ -9,7 +9,7 @@ import pytest
 from icemelt.io import (FrameLog, RunDir, RunDirError, frame_record, read_log, read_ply,
                         without_walls, write_npz, write_ply)
 from icemelt.io.particles import NPZ_FIELDS, PLY_DTYPE
-from icemelt.state import KIND_NAMES
+from icemelt.core.state import KIND_NAMES
 
 
 def _arrays(n=7, walls=3, seed=0):

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from icemelt import cli
+from icemelt.app import cli
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from icemelt.candidates import lists_stale
-from icemelt.neighbors import NeighborGrid
-from icemelt.state import ParticleArrays, Particles
+from icemelt.core.candidates import lists_stale
+from icemelt.core.neighbors import NeighborGrid
+from icemelt.core.state import ParticleArrays, Particles
 
 H = 0.05
 
@@ -311,8 +311,8 @@ def test_no_out_of_range_access_in_debug_mode(tmp_path):
         import numpy as np, taichi as ti
         from icemelt import runtime
         runtime.init("cpu", debug=True)
-        from icemelt.neighbors import NeighborGrid
-        from icemelt.state import ParticleArrays, Particles
+        from icemelt.core.neighbors import NeighborGrid
+        from icemelt.core.state import ParticleArrays, Particles
         x = np.array([[0, 0, 0], [0.4, 0.4, 0.4], [-0.05, 0.2, 0.2], [0.45, 0.41, -0.3],
                       [1e6, -1e6, 0], [np.inf, 0, 0], [np.nan, 0.1, 0.1], [0.2, 0.2, 0.2]],
                      np.float32)

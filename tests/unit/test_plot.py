@@ -7,7 +7,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from icemelt import cli
+from icemelt.app import cli
 from icemelt.io.plots import SIZE_PX, plot_records
 
 NAMES = ["melted_fraction.png", "thermal_energy.png", "mean_temperature.png", "counts.png",
@@ -97,7 +97,7 @@ def _slice_run(tmp_path):
     x < 0.5 and 40 degC beyond, an ice block (-5 degC) at 0.3 <= x, z <= 0.5 and a solid
     slab on the floor; the lattice layers are at y = 0.05, 0.15, 0.25, 0.35."""
     from icemelt.io.particles import write_npz
-    from icemelt.state import KIND_BY_NAME
+    from icemelt.core.state import KIND_BY_NAME
 
     run = tmp_path / "run"
     (run / "particles").mkdir(parents=True)
@@ -122,7 +122,7 @@ def _slice_run(tmp_path):
 
 def test_bin_slice_gives_the_temperatures_of_the_plane(tmp_path):
     from icemelt.io.slices import bin_slice
-    from icemelt.state import KIND_BY_NAME
+    from icemelt.core.state import KIND_BY_NAME
 
     _, a = _slice_run(tmp_path)
     s = bin_slice(a["x"], a["kind"], a["T"], axis=1, at=0.15, spacing=0.1,

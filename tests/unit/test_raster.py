@@ -14,11 +14,11 @@ import textwrap
 import numpy as np
 import pytest
 
-from icemelt import cli
+from icemelt.app import cli
 from icemelt.render.pathtracer import camera_frame
 from icemelt.render.raster import KIND_COLORS, Rasterizer, vulkan_available
 from icemelt.scene.render_schema import Camera
-from icemelt.state import KIND_AIR, KIND_ICE, KIND_WATER
+from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_WATER
 from optional import skip_unless_required
 
 W, H = 160, 120
@@ -140,11 +140,11 @@ VULKAN_SCRIPT = textwrap.dedent("""
     import trimesh
     from icemelt import runtime
     runtime.init(sys.argv[1])
-    from icemelt.render.pathtracer import LBVH, PathTracer
+    from icemelt.render.pathtracer import BVH, PathTracer
     from icemelt.scene.render_schema import Render
     rng = np.random.default_rng(7)
     corners = rng.random((3000, 1, 3)) + 0.06 * rng.standard_normal((3000, 3, 3))
-    bvh = LBVH()
+    bvh = BVH()
     bvh.build(corners)
     o, d = rng.random((2000, 3)) * 1.6 - 0.3, rng.standard_normal((2000, 3))
     ids, _ = bvh.closest_hits(o, d)

@@ -12,10 +12,10 @@ import pytest
 import taichi as ti
 import trimesh
 
-from icemelt import cli
+from icemelt.app import cli
 from icemelt.io import read_log
 from icemelt.render.pathtracer import (
-    LBVH, PathTracer, aces, camera_frame, filmic, read_radiance_hdr, srgb_decode, srgb_encode,
+    BVH, PathTracer, aces, camera_frame, filmic, read_radiance_hdr, srgb_decode, srgb_encode,
     to_srgb8, tone_map)
 from icemelt.scene import SceneError, scene_from_dict
 from icemelt.scene.render_schema import Camera, Render
@@ -107,7 +107,7 @@ def test_absorbing_dielectric_follows_beer_lambert():
 # ----------------------------------------------------------------------- BVH
 
 
-def _check_bvh(bvh: LBVH, corners, origins, dirs, min_hits: float):
+def _check_bvh(bvh: BVH, corners, origins, dirs, min_hits: float):
     bvh.build(corners)
     ids, t = bvh.closest_hits(origins, dirs)
     ref_ids, ref_t = bvh.closest_hits_brute(origins, dirs)
@@ -137,7 +137,7 @@ def test_bvh_matches_brute_force_on_triangle_soup():
     corners = centres + 0.06 * rng.standard_normal((3000, 3, 3))
     origins = rng.random((2000, 3)) * 1.6 - 0.3
     dirs = rng.standard_normal((2000, 3))
-    _check_bvh(LBVH(capacity=16), corners, origins, dirs, min_hits=0.3)  # >= 600 hits
+    _check_bvh(BVH(capacity=16), corners, origins, dirs, min_hits=0.3)  # >= 600 hits
 
 
 def test_bvh_matches_brute_force_on_sphere_mesh():
@@ -146,7 +146,7 @@ def test_bvh_matches_brute_force_on_sphere_mesh():
     o = rng.standard_normal((1500, 3))
     o *= 1.5 / np.linalg.norm(o, axis=1, keepdims=True)
     d = rng.uniform(-0.45, 0.45, (1500, 3)) - o
-    bvh = LBVH(capacity=4)
+    bvh = BVH(capacity=4)
     _check_bvh(bvh, mesh.triangles, o, d, min_hits=0.8)
     # The same store shrinks and grows again: one triangle, then duplicates of one code.
     _check_bvh(bvh, mesh.triangles[:1], o, d, min_hits=0.0)
@@ -158,7 +158,7 @@ def test_bvh_matches_brute_force_on_sphere_mesh():
 def test_bvh_tree_is_consistent():
     rng = np.random.default_rng(11)
     corners = rng.random((500, 3, 3))
-    bvh = LBVH()
+    bvh = BVH()
     stats = bvh.build(corners)
     tree = bvh.tree()
     m, ref, lo, hi = bvh.n_nodes, tree["ref"], tree["lo"], tree["hi"]
@@ -197,7 +197,7 @@ def test_bvh_wide_tree_is_a_collapse_of_the_binary_one(which):
         corners = rng.random((700, 3, 3))
     else:
         corners = _sphere(0.5, 4).triangles
-    bvh = LBVH()
+    bvh = BVH()
     bvh.build(corners)
     b, w = bvh.tree(), bvh.wide_tree()
     ref, used = w["ref"], w["used"]
@@ -252,7 +252,7 @@ def test_bvh_inconsistent_records_are_a_backend_error():
     without the objects."""
     from icemelt.runtime import BackendUnavailable
 
-    bvh = LBVH()
+    bvh = BVH()
     leaf = lambda first, count: ~((first << 3) + count - 1)  # noqa: E731
     good_a = np.array([1, leaf(0, 2)])
     good_b = np.array([2, leaf(2, 1)])
@@ -269,7 +269,7 @@ def test_bvh_any_hit_matches_brute_force():
     corners = rng.random((800, 1, 3)) + 0.05 * rng.standard_normal((800, 3, 3))
     origins = rng.random((3000, 3)) * 1.6 - 0.3
     dirs = rng.standard_normal((3000, 3))
-    bvh = LBVH()
+    bvh = BVH()
     bvh.build(corners)
     for t_max in (0.05, 0.3, np.inf):
         got = bvh.any_hits(origins, dirs, t_max)

@@ -3,7 +3,7 @@ pictures come back into the run folder and equal the serial render's, pixel for 
 import numpy as np
 import pytest
 
-from icemelt import cli
+from icemelt.app import cli
 
 ray = pytest.importorskip("ray")
 

@@ -8,7 +8,7 @@ from icemelt import runtime
 
 
 def test_import_is_silent_and_starts_nothing():
-    code = ("import icemelt, icemelt.solver, icemelt.cli, icemelt.scene\n"
+    code = ("import icemelt, icemelt.sim.solver, icemelt.app.cli, icemelt.scene\n"
             "from icemelt import runtime\n"
             "assert runtime.current() is None, 'taichi was started on import'\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

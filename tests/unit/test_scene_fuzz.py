@@ -27,7 +27,7 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from icemelt import cli  # noqa: E402
+from icemelt.app import cli  # noqa: E402
 
 VALID_EXAMPLES, MUTATED_EXAMPLES = 50, 300
 
@@ -214,9 +214,9 @@ _SETTINGS = dict(derandomize=True, deadline=None, database=None,
 
 @pytest.fixture(autouse=True)
 def _small_machine(monkeypatch):
-    import icemelt.builder
+    import icemelt.sim.builder
 
-    monkeypatch.setattr(icemelt.builder, "available_memory_bytes", lambda: 64 * 2**20)
+    monkeypatch.setattr(icemelt.sim.builder, "available_memory_bytes", lambda: 64 * 2**20)
 
 
 @settings(max_examples=VALID_EXAMPLES, **_SETTINGS)

@@ -6,7 +6,7 @@ import pytest
 import trimesh
 
 from icemelt.io.meshes import mesh_path, write_mesh
-from icemelt.state import KIND_ICE, KIND_SOLID, KIND_WATER
+from icemelt.core.state import KIND_ICE, KIND_SOLID, KIND_WATER
 from icemelt.surface import extract_surface, surfaces_by_kind
 from icemelt.surface.field import SUPPORT, particle_field
 from icemelt.surface.marching_cubes import marching_cubes

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from icemelt import cli
+from icemelt.app import cli
 from interop_scene import SCENE
 
 pxr = pytest.importorskip("pxr", reason="usd-core is not installed (pip install 'icemelt[usd]')")
@@ -224,7 +224,7 @@ def test_killed_writer_leaves_a_stage_with_every_saved_frame(tmp_path):
 
 @pytest.mark.parametrize("stop", ["blow_up", "second_ctrl_c"])
 def test_stopped_run_keeps_the_frames_written(tmp_path, monkeypatch, capsys, stop):
-    from icemelt.solver import Simulation, SimulationBlowUp
+    from icemelt.sim.solver import Simulation, SimulationBlowUp
 
     real = Simulation.advance_frame
 

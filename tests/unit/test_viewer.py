@@ -1,4 +1,4 @@
-"""The GGUI viewer (icemelt.viewer) and ``icemelt view``.
+"""The GGUI viewer (icemelt.app.viewer) and ``icemelt view``.
 
 Window tests draw offscreen through lavapipe and skip with the probe's reason where
 no Vulkan device exists (icemelt.render.raster.vulkan_available, as test_raster).
@@ -10,10 +10,10 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from icemelt import cli
-from icemelt.viewer import COLOR_MODES, OrbitCamera, display_available, particle_colors
+from icemelt.app import cli
+from icemelt.app.viewer import COLOR_MODES, OrbitCamera, display_available, particle_colors
 from icemelt.scene import load_scene
-from icemelt.state import KIND_AIR, KIND_ICE, KIND_WATER
+from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_WATER
 from optional import skip_unless_required
 
 SCENE = """\
@@ -85,7 +85,7 @@ def test_particle_colours_per_mode():
 
 
 def test_keys_pause_step_reset_colour_emitters(tmp_path, vulkan):
-    from icemelt.viewer import Viewer
+    from icemelt.app.viewer import Viewer
 
     v = Viewer(load_scene(_scene(tmp_path)), (160, 90), show_window=False)
     try:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from icemelt import cli
+from icemelt.app import cli
 from interop_scene import SCENE
 
 pytest.importorskip("vtkmodules", reason="vtk is not installed (pip install 'icemelt[vtk]')")

@@ -376,6 +376,3 @@ def _records(raw: np.ndarray) -> Dict[str, np.ndarray]:
             "first": np.where(leaf, code >> LEAF_BITS, -1),
             "count": np.where(leaf, (code & ((1 << LEAF_BITS) - 1)) + 1, 0)}
 
-
-#: The former name (a linear BVH), kept for callers.
-LBVH = BVH

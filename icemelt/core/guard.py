@@ -38,7 +38,7 @@ class StepReport:
     since the neighbour candidates were collected (0 without a skin): the largest
     displacement and the diagonal of the box that holds all displacements (m), each a
     bound on how much the distance of two particles has changed, over 2 and over 1
-    (:func:`icemelt.candidates.lists_stale`)."""
+    (:func:`icemelt.core.candidates.lists_stale`)."""
 
     a_max: float
     v_max: float

@@ -1,5 +1,5 @@
 """The ``icemelt`` command line's arguments: the parser, its checks and the errors
-it raises. :mod:`icemelt.cli` runs the commands; docs/cli.md describes every flag.
+it raises. :mod:`icemelt.app.cli` runs the commands; docs/cli.md describes every flag.
 """
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import List
 
 from icemelt import __version__, runtime
-from icemelt.run import INTEROP_EXPORTS, MESH_EXPORTS, PARTICLE_FORMATS
+from icemelt.app.run import INTEROP_EXPORTS, MESH_EXPORTS, PARTICLE_FORMATS
 
 #: --export names: particle files (npz, ply = particle PLY point cloud), surface
 #: meshes per kind (mesh-ply, obj) and files for other tools (usd, vtk); see docs/cli.md.
@@ -19,7 +19,7 @@ MAX_FRAMES = 1_000_000  # as scene.time.frames allows
 
 def default_scene() -> Path:
     """The shipped default scene, in the ``scenes/`` folder of the source tree."""
-    return Path(__file__).resolve().parents[1] / "scenes" / "dinosaur.yaml"
+    return Path(__file__).resolve().parents[2] / "scenes" / "dinosaur.yaml"
 
 
 class UsageError(Exception):

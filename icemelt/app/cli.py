@@ -1,7 +1,7 @@
 """The ``icemelt`` command line: parse arguments, load the scene, drive the frames.
 
 Orchestration only: scene rules live in :mod:`icemelt.scene`, the physics in
-:mod:`icemelt.solver`, every file format in :mod:`icemelt.io`. This is the one
+:mod:`icemelt.sim.solver`, every file format in :mod:`icemelt.io`. This is the one
 module that prints; the library logs. See docs/cli.md for commands, flags, exit
 codes and the output folder.
 """
@@ -16,12 +16,12 @@ from pathlib import Path
 from typing import List, Optional, Sequence
 
 from icemelt import runtime
-from icemelt.cli_args import UsageError, build_parser, default_scene
+from icemelt.app.cli_args import UsageError, build_parser, default_scene
 from icemelt.io import RunDir, RunDirError
-from icemelt.interrupt import Interrupted, exit_code, signal_name, signals_raise
+from icemelt.app.interrupt import Interrupted, exit_code, signal_name, signals_raise
 from icemelt.io.run_dir import SCENE_FILE
 from icemelt.scene import SceneError, load_scene, with_overrides
-from icemelt.timing import process_seconds
+from icemelt.core.timing import process_seconds
 
 log = logging.getLogger(__name__)
 
@@ -67,12 +67,12 @@ def _load(scene_arg: Optional[str]):
 
 
 def cmd_check(args) -> int:
-    from icemelt.solver import plan
-    from icemelt.state import KIND_NAMES
+    from icemelt.sim.builder import build_model
+    from icemelt.core.state import KIND_NAMES
 
     loaded = load_scene(args.scene)
     _start_taichi(args.arch)
-    p = plan(loaded)
+    p = build_model(loaded)
     if args.strict:
         _refuse_overlaps(loaded, p.built)
     tcfg = loaded.scene.time
@@ -102,7 +102,7 @@ def cmd_check(args) -> int:
 
 def _memory_lines(loaded, p) -> List[str]:
     """``icemelt check``'s estimate of the run's peak resident memory, part by part."""
-    from icemelt.limits import (PEAK_MEMORY_LEAVES_OUT, peak_memory_parts, surface_bytes,
+    from icemelt.sim.limits import (PEAK_MEMORY_LEAVES_OUT, peak_memory_parts, surface_bytes,
                                 voxelize_bytes)
 
     scene, file = loaded.scene, str(loaded.path)
@@ -119,7 +119,7 @@ def _memory_lines(loaded, p) -> List[str]:
 
 
 def cmd_bench(args) -> int:
-    from icemelt.bench import format_case, run_case
+    from icemelt.app.bench import format_case, run_case
 
     info = _start_taichi(args.arch)
     print(f"backend {info.arch}, {info.threads or 'n/a'} CPU threads")
@@ -183,8 +183,8 @@ def _run_locked(args, loaded, run_dir, state, lock) -> int:
     from tqdm import tqdm
 
     from icemelt.io.lock import RunLock
-    from icemelt.progress import StartTicker, cache_is_cold
-    from icemelt.run import Run
+    from icemelt.app.progress import StartTicker, cache_is_cold
+    from icemelt.app.run import Run
 
     resume = state is not None
     loaded = _with_overrides(loaded, args.frames, None if resume else args.out, args.export,
@@ -230,7 +230,7 @@ def _run_locked(args, loaded, run_dir, state, lock) -> int:
 
 def _drive_run(run, run_dir, info, bar, ticker) -> int:
     """The frames of ``run`` with the progress bar, then the summary lines."""
-    from icemelt.run import StopSignals
+    from icemelt.app.run import StopSignals
 
     sim, loaded = run.sim, run.loaded
     n_frames = run.n_frames
@@ -378,8 +378,8 @@ def cmd_plot(args) -> int:
 
 def cmd_view(args) -> int:
     from icemelt.render.raster import vulkan_available
-    from icemelt.viewer import Viewer, display_problem
-    from icemelt.solver import SimulationBlowUp
+    from icemelt.app.viewer import Viewer, display_problem
+    from icemelt.sim.solver import SimulationBlowUp
 
     if not args.offscreen and (args.frames is not None or args.out is not None):
         raise UsageError("--frames and --out go with --offscreen")
@@ -419,7 +419,7 @@ def cmd_view(args) -> int:
 def _logging(verbose: bool, strict: bool = False):
     """INFO (verbose) or WARNING logs of the ``icemelt`` logger to stderr, for one call;
     ``strict`` silences the overlap warnings (they become the error of _refuse_overlaps)."""
-    from icemelt.builder import OVERLAP_LOGGER
+    from icemelt.sim.builder import OVERLAP_LOGGER
 
     logger = logging.getLogger("icemelt")
     overlaps = logging.getLogger(OVERLAP_LOGGER)
@@ -453,7 +453,7 @@ def _user_errors() -> tuple:
     """Exceptions that mean bad input: one line on stderr, exit 2, no traceback."""
     from icemelt.geometry.meshio import MeshError
     from icemelt.io.checkpoint import CheckpointError
-    from icemelt.export.interop import ExportError
+    from icemelt.export.errors import ExportError
     from icemelt.render import RenderError
 
     return (UsageError, SceneError, MeshError, runtime.BackendUnavailable, RunDirError,

@@ -1,4 +1,5 @@
-"""Time-step limits of DESIGN.md stage 9 (Monaghan 1992; Morris et al. 1997).
+"""Time-step limits (Monaghan 1992; Morris et al. 1997): the dt of the step's last stage
+(docs/architecture.md, "The step").
 
 The step is the smallest of: the CFL limit cfl s / (c0 + v_max), the force limit
 0.25 sqrt(s / a_max), the viscous limit 0.125 s^2 / nu_max, the heat-diffusion
@@ -10,7 +11,7 @@ only (:mod:`icemelt.rigid.substeps`), not the step.
 import math
 from dataclasses import dataclass
 
-from icemelt.state import KIND_AIR, KIND_WATER
+from icemelt.core.state import KIND_AIR, KIND_WATER
 
 #: Heat-diffusion step limit dt <= HEAT_DT_COEFF s^2 / alpha. The explicit conduction
 #: scheme's fastest (checkerboard) mode on the lattice decays at 5.8 alpha / s^2, so

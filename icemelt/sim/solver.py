@@ -1,4 +1,4 @@
-"""Simulation: owns the particle state and runs the stages of DESIGN.md section 3.
+"""Simulation: owns the particle state and runs the stages of docs/architecture.md, "The step".
 
 One step, always in this order (each a call of a stage object; a stage the scene
 switches off is an :class:`Off` that does nothing):
@@ -13,9 +13,9 @@ switches off is an :class:`Off` that does nothing):
                  gravity per body, then sub-steps of contacts, body integration and
                  rigid placement (:mod:`icemelt.rigid.substeps`)
   8. integrate   symplectic Euler for fluid particles, domain backstop
-  9. guard + dt  the step's one host read (:class:`~icemelt.guard.StepGuard`): blow-up
+  9. guard + dt  the step's one host read (:class:`~icemelt.core.guard.StepGuard`): blow-up
                  checks, then the next step from the CFL, force, viscosity and
-                 heat-diffusion limits (:mod:`icemelt.timestep`)
+                 heat-diffusion limits (:mod:`icemelt.core.timestep`)
 With sph.frozen only 1, 2 (for the neighbour lists), 5, 6 and 9 run.
 
 Stage timers synchronise the device only when ``profile`` is set (``--profile``, the
@@ -29,34 +29,30 @@ import numpy as np
 import taichi as ti
 
 from icemelt import runtime
-from icemelt.builder import CELLS_PER_H, Model, ModelBuilder, build_model
-from icemelt.emitters import Emitters
-from icemelt.guard import SimulationBlowUp, StepGuard
-from icemelt.materials import MaterialFields
-from icemelt.candidates import lists_stale
-from icemelt.neighbors import NeighborGrid, candidate_capacity, neighbor_capacity
+from icemelt.sim.builder import CELLS_PER_H, Model, ModelBuilder, build_model
+from icemelt.thermal.emitters import Emitters
+from icemelt.core.guard import SimulationBlowUp, StepGuard
+from icemelt.sim.materials import MaterialFields
+from icemelt.core.candidates import lists_stale
+from icemelt.core.neighbors import NeighborGrid, candidate_capacity, neighbor_capacity
 from icemelt.rigid.bodies import RigidBodies
 from icemelt.sph.wcsph import WCSPH
-from icemelt.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_WATER, Particles
+from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_WATER, Particles
 from icemelt.thermal.heat import HeatSolver
-from icemelt.timestep import StepLimits, step_limits
-from icemelt.timing import StageTimers
+from icemelt.core.timestep import StepLimits, step_limits
+from icemelt.core.timing import StageTimers
 
 log = logging.getLogger(__name__)
 
 #: Particles per block of the diagnostics sums (one thread sums a block in order).
 REDUCE_BLOCK = 1024
 #: Length of a particle's neighbour list at h = 2 spacings (about 33 at rest); larger
-#: smoothing ratios get longer lists (:func:`icemelt.neighbors.neighbor_capacity`).
+#: smoothing ratios get longer lists (:func:`icemelt.core.neighbors.neighbor_capacity`).
 MAX_NEIGHBORS = 64
 
 
-#: Older names, kept for callers of the first versions.
-Plan = Model
-plan = build_model
-
 __all__ = ["MAX_NEIGHBORS", "Model", "ModelBuilder", "Off", "Simulation", "SimulationBlowUp",
-           "Stage", "StepLimits", "build_model", "neighbor_capacity", "plan"]
+           "Stage", "StepLimits", "build_model", "neighbor_capacity"]
 
 
 class Stage:
@@ -82,7 +78,7 @@ class Off:
 class Simulation:
     """A scene's particles on Taichi and the step loop.
 
-    ``Simulation(loaded)`` builds the scene's model (:class:`~icemelt.builder.ModelBuilder`);
+    ``Simulation(loaded)`` builds the scene's model (:class:`~icemelt.sim.builder.ModelBuilder`);
     pass a ``model`` made earlier to skip that. Taichi must be running
     (``runtime.init``); if it is not, the CPU backend is started. ``profile``
     synchronises the device after every stage, for honest stage times on a GPU.
@@ -94,7 +90,7 @@ class Simulation:
             model = build_model(loaded)
         self.loaded = loaded
         self.scene = scene = loaded.scene
-        self.model = self.plan = model
+        self.model = model
         self.built = model.built
         self.params = model.params
         self.wall_layers = model.wall_layers

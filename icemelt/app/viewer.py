@@ -1,6 +1,6 @@
-"""The interactive GGUI viewer of ``icemelt view`` (DESIGN.md section 4).
+"""The interactive GGUI viewer of ``icemelt view`` (docs/rendering.md).
 
-Runs a scene's :class:`~icemelt.solver.Simulation` one output frame per drawn frame
+Runs a scene's :class:`~icemelt.sim.solver.Simulation` one output frame per drawn frame
 and draws it with Taichi GGUI, in a window or offscreen (``show_window=False``, the
 same lavapipe route as :mod:`icemelt.render.raster`, on the running Taichi backend).
 
@@ -30,7 +30,7 @@ import taichi as ti
 
 from icemelt.render.pathtracer.camera import camera_frame
 from icemelt.render.raster import AMBIENT, KIND_COLORS, LIGHT
-from icemelt.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_WATER
+from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_WATER
 
 log = logging.getLogger(__name__)
 
@@ -163,7 +163,7 @@ class Viewer:
 
     def __init__(self, loaded, resolution: Sequence[int] = (960, 540), show_window: bool = True,
                  particle_radius: Optional[float] = None):
-        from icemelt.run import Run
+        from icemelt.app.run import Run
 
         self.loaded = loaded
         self.scene = loaded.scene

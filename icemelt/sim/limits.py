@@ -1,7 +1,7 @@
 """Sizes checked before anything is allocated, and warnings about sources that add
 nothing to a scene.
 
-The model builder's memory guard (:meth:`icemelt.builder.ModelBuilder.check_memory`)
+The model builder's memory guard (:meth:`icemelt.sim.builder.ModelBuilder.check_memory`)
 adds these to its particle and grid estimate. Every count here is a Python int, so a
 huge domain or a tiny spacing gives a huge number, never a wrapped int64.
 """
@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from icemelt import state
+from icemelt.core import state
 
 log = logging.getLogger(__name__)
 

@@ -24,7 +24,7 @@ for the pairs within h. While no two particles' displacements since differ by mo
 than the skin, every pair now closer than h was closer than h + skin then, so the
 filtered list is exact: the caller bounds the displacements (:meth:`moved`, by their
 largest length and by the box that holds them and d = 0,
-:func:`icemelt.candidates.lists_stale`) and refreshes when the bound passes the skin.
+:func:`icemelt.core.candidates.lists_stale`) and refreshes when the bound passes the skin.
 No particle has then moved more than the skin, and cells are (h + skin) / m wide, so
 :meth:`scan` stays exact over the grid binned at the last refresh. Walking the cells costs far more than filtering a list
 once the particles have left their starting lattice (cells then hold 0 to 3 particles
@@ -32,7 +32,7 @@ and the row loops' trip counts stop being predictable), so the skin pays for its
 longer candidate lists.
 
 The candidate lists, the lists lent to particles without one and the bound on the
-displacements since are in :mod:`icemelt.candidates`.
+displacements since are in :mod:`icemelt.core.candidates`.
 """
 
 import math
@@ -42,7 +42,7 @@ import numpy as np
 import taichi as ti
 
 from icemelt import runtime
-from icemelt.candidates import CandidateLists
+from icemelt.core.candidates import CandidateLists
 
 # Number of cells each thread of the blocked prefix sum scans serially.
 _SCAN_BLOCK = 1024
@@ -349,7 +349,7 @@ class NeighborGrid(CandidateLists):
         """:meth:`scan` that also stores i's neighbour list for :meth:`for_each_neighbor`.
 
         With a skin the neighbours come from i's candidate list (:meth:`collect`), which
-        must be fresh (:func:`icemelt.candidates.lists_stale` false since; module docstring),
+        must be fresh (:func:`icemelt.core.candidates.lists_stale` false since; module docstring),
         else from the cells. A list holds at most ``max_neighbors``; particles with more
         are counted in ``overflow`` (the solver stops with a message).
         """

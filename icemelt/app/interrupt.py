@@ -3,7 +3,7 @@
 128 + the signal's number instead of printing a traceback (SIGINT) or dying
 silently (SIGTERM, SIGHUP: the default action ends the process at once).
 
-Inside the frame loop :class:`icemelt.run.StopSignals` takes over and lets the run
+Inside the frame loop :class:`icemelt.app.run.StopSignals` takes over and lets the run
 finish its frame and save a checkpoint first. This module imports only the standard
 library, so ``python -m icemelt`` can install the handlers before the heavy imports.
 """

@@ -1,6 +1,6 @@
 """The run loop: frames, outputs, checkpoints, resume and signals.
 
-:class:`Run` owns a :class:`~icemelt.solver.Simulation` and, when it writes to disk, a
+:class:`Run` owns a :class:`~icemelt.sim.solver.Simulation` and, when it writes to disk, a
 :class:`~icemelt.io.RunDir`. ``icemelt run`` calls :meth:`Run.run`; the viewer calls
 :meth:`Run.advance` once per drawn frame (with no run folder). Per frame it writes, in
 this order: the particle files and pictures of the frame (every ``output.every``
@@ -121,7 +121,7 @@ class Run:
     def __init__(self, loaded, run_dir=None, *, state: Optional[dict] = None,
                  profile: bool = False, model=None):
         from icemelt.io.checkpoint import CheckpointError
-        from icemelt.solver import Simulation
+        from icemelt.sim.solver import Simulation
 
         self.loaded = loaded
         self.scene = scene = loaded.scene
@@ -267,7 +267,7 @@ class Run:
 
         A blow-up returns status ``blowup`` (the last good checkpoint stays); a second
         Ctrl-C propagates KeyboardInterrupt."""
-        from icemelt.solver import SimulationBlowUp
+        from icemelt.sim.solver import SimulationBlowUp
 
         sim = self.sim
         stop = stop if stop is not None else StopSignals()

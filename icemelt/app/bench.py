@@ -14,7 +14,7 @@ by their shares of the window. A median is a
 typical step, which the other load of a shared machine moves less than a mean or a
 best-of.
 
-With the neighbour skin (:data:`icemelt.neighbors.NEIGHBOR_SKIN`) the particles are
+With the neighbour skin (:data:`icemelt.core.neighbors.NEIGHBOR_SKIN`) the particles are
 sorted and the candidate lists collected only in some steps (when they may have gone
 stale), so the window reports how many of its steps sorted
 (``Simulation.refreshes``), the neighbour stage's median in those steps and in the
@@ -99,7 +99,7 @@ def run_case(n_water: int, steps: int, warmup: int, case: str = "dam_break",
     """
     import taichi as ti
 
-    from icemelt.solver import Simulation
+    from icemelt.sim.solver import Simulation
 
     loaded = scene_from_dict(CASES[case](n_water), source=f"<bench {case} {n_water}>")
     t0 = time.perf_counter()

@@ -1,6 +1,6 @@
 """The per-kind materials table that every stage reads (SPH, heat, emitters, diagnostics).
 
-One row per particle kind (index ``KIND_*`` of :mod:`icemelt.state`), SI units:
+One row per particle kind (index ``KIND_*`` of :mod:`icemelt.core.state`), SI units:
 
   rest_density         kg/m^3   rest density in the momentum equation; air's is
                                 ``air.mass_scale`` times its physical density (the
@@ -23,7 +23,7 @@ from typing import Sequence, Tuple
 import taichi as ti
 
 from icemelt.sph.viscosity import effective_viscosity
-from icemelt.state import KIND_AIR, KIND_ICE, KIND_NAMES
+from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_NAMES
 
 Row = Tuple[float, float, float, float]
 

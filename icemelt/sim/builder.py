@@ -2,10 +2,10 @@
 
 :class:`ModelBuilder` (after Warp's ``ModelBuilder``) loads and transforms each mesh
 once, lays the particle lattice, checks memory before anything is allocated, and fixes
-the constants: SPH parameters, the per-kind :class:`~icemelt.materials.MaterialTable`,
+the constants: SPH parameters, the per-kind :class:`~icemelt.sim.materials.MaterialTable`,
 heat and rigid-contact parameters and the first time step. :meth:`ModelBuilder.finalize`
 returns a :class:`Model` (numpy arrays and frozen parameters, no Taichi fields);
-:class:`icemelt.solver.Simulation` turns it into fields once.
+:class:`icemelt.sim.solver.Simulation` turns it into fields once.
 
 The lattice point of integer index (i, j, k) sits at lo + s (i + 0.5, j + 0.5, k + 0.5),
 lo the domain's lower corner and s the spacing. The domain interior holds indices
@@ -29,19 +29,19 @@ import numpy as np
 
 from icemelt import runtime
 from icemelt.geometry.lattice import Lattice, block_indices, make_lattice, wall_indices
-from icemelt.limits import (available_memory_bytes, gib, lattice_points, memory_estimate_bytes,
+from icemelt.sim.limits import (available_memory_bytes, gib, lattice_points, memory_estimate_bytes,
                             overlaps_domain, surface_bytes, voxelize_bytes, warn_emitters)
-from icemelt.materials import MaterialTable, heat_capacities, latent_heat
-from icemelt.neighbors import NEIGHBOR_SKIN, candidate_capacity, neighbor_capacity
+from icemelt.sim.materials import MaterialTable, heat_capacities, latent_heat
+from icemelt.core.neighbors import NEIGHBOR_SKIN, candidate_capacity, neighbor_capacity
 from icemelt.rigid.contact import RigidParams, damping_ratio, default_stiffness
 from icemelt.sph.kernels import lattice_kernel_sum
 from icemelt.sph.wcsph import SPHParams
-from icemelt.state import (FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR,
+from icemelt.core.state import (FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR,
                            KIND_BY_NAME, KIND_ICE, KIND_NAMES, KIND_SOLID, KIND_WATER,
                            ParticleArrays)
 from icemelt.thermal.heat import ThermalParams
 from icemelt.thermal.phase import enthalpy_np
-from icemelt.timestep import step_limits
+from icemelt.core.timestep import step_limits
 
 log = logging.getLogger(__name__)
 

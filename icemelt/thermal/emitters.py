@@ -18,7 +18,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from icemelt.state import KIND_AIR
+from icemelt.core.state import KIND_AIR
 
 MODE_TEMPERATURE = 0
 MODE_POWER = 1

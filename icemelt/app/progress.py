@@ -12,7 +12,7 @@ import threading
 from pathlib import Path
 
 from icemelt import runtime
-from icemelt.timing import process_seconds
+from icemelt.core.timing import process_seconds
 
 #: Seconds between redraws of the bar while the first frame is on its way.
 TICK_S = 0.5

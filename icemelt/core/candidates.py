@@ -1,4 +1,4 @@
-"""Candidate lists of the neighbour grid (:class:`icemelt.neighbors.NeighborGrid`):
+"""Candidate lists of the neighbour grid (:class:`icemelt.core.neighbors.NeighborGrid`):
 Verlet lists with a skin (Verlet 1967; Allen & Tildesley, "Computer Simulation of
 Liquids", sec. 5.3), the lists lent to particles without one, and the bound on the
 particles' displacements that says when the lists must be collected again.
@@ -37,7 +37,7 @@ def lists_stale(moved_max: float, moved_spread: float, skin: float) -> bool:
 
 @ti.data_oriented
 class CandidateLists:
-    """The candidate-list half of :class:`icemelt.neighbors.NeighborGrid` (its fields
+    """The candidate-list half of :class:`icemelt.core.neighbors.NeighborGrid` (its fields
     cand, cand_count, x_ref, its cell walk and its filter live there)."""
 
     @ti.func
