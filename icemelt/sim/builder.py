@@ -31,8 +31,9 @@ from icemelt import runtime
 from icemelt.geometry.lattice import Lattice, block_indices, make_lattice, wall_indices
 from icemelt.sim.limits import (available_memory_bytes, gib, lattice_points, memory_estimate_bytes,
                             overlaps_domain, surface_bytes, voxelize_bytes, warn_emitters)
-from icemelt.sim.materials import MaterialTable, heat_capacities, latent_heat
+from icemelt.sim.materials import MaterialTable, heat_capacities
 from icemelt.core.neighbors import NEIGHBOR_SKIN, candidate_capacity, neighbor_capacity
+from icemelt.core.phase import PhaseModel
 from icemelt.rigid.contact import RigidParams, damping_ratio, default_stiffness
 from icemelt.sph.kernels import lattice_kernel_sum
 from icemelt.sph.wcsph import SPHParams
@@ -40,7 +41,6 @@ from icemelt.core.state import (FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR,
                            KIND_BY_NAME, KIND_ICE, KIND_NAMES, KIND_SOLID, KIND_WATER,
                            ParticleArrays)
 from icemelt.thermal.heat import ThermalParams
-from icemelt.thermal.phase import enthalpy_np
 from icemelt.core.timestep import step_limits
 
 log = logging.getLogger(__name__)
@@ -220,9 +220,7 @@ class ModelBuilder:
         mats = MaterialTable.from_scene(scene, c0)
         interface = built.counts["air"] > 0 and scene.air.interface == "penetration"
         thermal = ThermalParams(
-            enabled=bool(scene.heat.enabled), latent_heat=latent_heat(scene),
-            melting_point=float(scene.heat.melting_point),
-            refreezing=bool(scene.heat.refreezing),
+            enabled=bool(scene.heat.enabled), phase=PhaseModel.of_scene(scene),
             air_theta=float(scene.air.theta), rigid_ice=rigid_on(scene),
             interface=interface, spacing=s, air_alpha=air_diffusivity(scene))
         gather_static = thermal.enabled or rigid_on(scene)   # lists for objects too
@@ -291,7 +289,7 @@ def build_particles(loaded, mass_volume: float, wall_layers: int, meshes=None) -
     ``mass_volume`` is the volume (m^3) that one particle's mass represents:
     m = rest_density(kind) * mass_volume, with air at its own temperature (eq. 5)
     and ``air.mass_scale`` times heavier. Initial enthalpies follow each source's
-    temperature (see :mod:`icemelt.thermal.phase`). ``meshes``: the objects' world
+    temperature (see :mod:`icemelt.core.phase`). ``meshes``: the objects' world
     meshes (:func:`object_meshes`), loaded here when not given.
     """
     scene = loaded.scene
@@ -379,7 +377,7 @@ def build_particles(loaded, mass_volume: float, wall_layers: int, meshes=None) -
         x=lat.points(idx),
         v=np.concatenate([np.tile(np.asarray(p[3], np.float32), (len(p[0]), 1)) for p in parts]),
         m=(rho0 * mass_volume).astype(np.float32), kind=kind, obj=rep(2, np.int32),
-        h=enthalpy_np(kind, T, c, latent_heat(scene), tm), T=T, flags=rep(5, np.int32))
+        h=PhaseModel.of_scene(scene).enthalpy(kind, T, c), T=T, flags=rep(5, np.int32))
     counts = {name: int((kind == k).sum()) for k, name in enumerate(KIND_NAMES)}
     counts["wall"] = int(len(walls))
     counts["solid"] -= counts["wall"]

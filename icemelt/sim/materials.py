@@ -24,6 +24,7 @@ import taichi as ti
 
 from icemelt.sph.viscosity import effective_viscosity
 from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_NAMES
+from icemelt.core.phase import PhaseModel
 
 Row = Tuple[float, float, float, float]
 
@@ -38,8 +39,9 @@ def heat_capacities(scene) -> Tuple[float, ...]:
 
 
 def latent_heat(scene) -> float:
-    """Latent heat of fusion as the model uses it (J/kg): divided by ``heat.melt_speedup``."""
-    return float(scene.heat.latent_heat) / float(scene.heat.melt_speedup)
+    """Latent heat of fusion as the model uses it (J/kg): divided by ``heat.melt_speedup``
+    (the phase model's, :class:`icemelt.core.phase.PhaseModel`)."""
+    return PhaseModel.of_scene(scene).latent
 
 
 @dataclass(frozen=True)

@@ -117,11 +117,11 @@ class Simulation:
             if scene.emitters:
                 self.emitters = Emitters(self.particles, self.heat, self.materials,
                                          scene.emitters,
-                                         melting_point=model.thermal.melting_point)
+                                         melting_point=model.thermal.phase.t_melt)
         self.sph = WCSPH(self.particles, self.grid, self.params, self.materials, self.guard,
                          heat=self.heat)
         if model.rigid is not None:
-            can_freeze = self.built.counts["water"] if model.thermal.refreezing else 0
+            can_freeze = self.built.counts["water"] if model.thermal.phase.refreezing else 0
             self.rigid = RigidBodies(self.particles, self.grid, model.rigid,
                                      n_ice=self.built.counts["ice"] + can_freeze, guard=self.guard)
         moving = not scene.sph.frozen
@@ -281,7 +281,6 @@ class Simulation:
         before), each block summed in particle order by one thread, so the totals do not
         depend on thread timing; f64 where the backend has f64 (runtime.has_f64_atomics),
         else f32."""
-        L = self.model.thermal.latent_heat
         for blk in range(self._n_blocks):
             for i in range(blk * REDUCE_BLOCK, ti.min((blk + 1) * REDUCE_BLOCK, self.n)):
                 k = self.particles.model.kind[i]
@@ -295,8 +294,8 @@ class Simulation:
                     self._reduce_out[blk, k, 3] += m * ti.cast(h, self._acc_type)
                     self._reduce_out[blk, k, 4] += ti.cast(self.particles.state.T[i], self._acc_type)
                     if k == KIND_ICE:  # the part of an ice particle not yet melted
-                        self._reduce_out[blk, k, 5] += m * ti.cast(
-                            1.0 - ti.math.clamp(h / L, 0.0, 1.0), self._acc_type)
+                        left = self.model.thermal.phase.unmelted(h)
+                        self._reduce_out[blk, k, 5] += m * ti.cast(left, self._acc_type)
 
     def diagnostics(self) -> dict:
         """Per kind (walls excluded): counts, mass (kg), mean temperature (degC); kinetic

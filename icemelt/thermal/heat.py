@@ -38,7 +38,7 @@ from icemelt.sph.kernels import cubic_grad, lap_factor
 from icemelt.core.state import FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR, KIND_ICE, KIND_WATER
 from icemelt.sph.air import air_rest_density
 from icemelt.thermal.conduction import harmonic_mean, pair_heat_flow
-from icemelt.thermal.phase import next_kind, temperature_of
+from icemelt.core.phase import PhaseModel
 from icemelt.core.timestep import HEAT_DT_COEFF
 
 HeatAcc = ti.types.struct(q=ti.f32, T=ti.f32, k=ti.f32, vol=ti.f32, kind=ti.i32, e=ti.f32,
@@ -50,9 +50,7 @@ class ThermalParams:
     """Constants of the heat stages (SI units, degC)."""
 
     enabled: bool
-    latent_heat: float
-    melting_point: float
-    refreezing: bool
+    phase: PhaseModel         # latent heat (the model's), melting point, refreezing
     air_theta: float                                      # eq. (5) (1/degC)
     rigid_ice: bool = False   # refrozen water keeps its velocity (it joins a rigid body)
     interface: bool = False   # the penetration model of air against other kinds
@@ -156,8 +154,6 @@ class HeatSolver:
     def change_phase(self, n: ti.i32, dt: ti.f32):
         """New kind (melting / freezing) and temperature from h, every particle; the
         contact age of air (interface model)."""
-        L = self.prm.latent_heat
-        tm = self.prm.melting_point
         for i in range(n):
             if ti.static(self.prm.interface):
                 if self.P.model.kind[i] == KIND_AIR:
@@ -167,10 +163,10 @@ class HeatSolver:
                 h = self.P.state.h[i]
                 if (ti.bit_cast(h, ti.i32) & 0x7F800000) == 0x7F800000:
                     self.guard.count_bad_enthalpy()
-                new = next_kind(kind, h, L, self.prm.refreezing)
+                new = self.prm.phase.next_kind(kind, h)
                 if new != kind:
                     self.P.model.kind[i] = new
                     if new == KIND_ICE and ti.static(not self.prm.rigid_ice):
                         self.P.state.v[i] = ti.Vector([0.0, 0.0, 0.0])   # static ice
-                self.P.state.T[i] = temperature_of(new, h, self.mat.c[KIND_ICE], self.mat.c[KIND_WATER],
-                                                   self.mat.c[new], L, tm, self.prm.refreezing)
+                self.P.state.T[i] = self.prm.phase.temperature(new, h, self.mat.c[KIND_ICE],
+                                                      self.mat.c[KIND_WATER], self.mat.c[new])
