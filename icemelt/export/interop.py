@@ -144,7 +144,8 @@ def export_run(run_root, formats: Sequence[str]) -> ExportResult:
     """Write ``formats`` (usd, vtk) for a finished run from its particles/NNNNN.npz
     and scene.yaml, without simulating; earlier files of these formats are replaced.
     Needs a running Taichi for usd (surfaces)."""
-    from icemelt.render.frames import SURFACE_KINDS, load_run
+    from icemelt.render.frames import SURFACE_KINDS
+    from icemelt.render.rerender import load_run
 
     formats = check_formats(formats)
     loaded, frames = load_run(run_root)

@@ -21,9 +21,9 @@ import os
 from pathlib import Path
 from typing import Callable, List, Optional, Sequence
 
-from icemelt.render.frames import (
-    FRAMES_DIR, FrameRenderer, RenderError, RerenderResult, _read_npz, frame_png, load_run,
-    output_folder, run_video, write_png)
+from icemelt.render.frames import (FRAMES_DIR, FrameRenderer, RenderError, frame_png,
+                                   output_folder, write_png)
+from icemelt.render.rerender import RerenderResult, load_run, read_particle_file, run_video
 
 log = logging.getLogger(__name__)
 
@@ -129,7 +129,7 @@ def render_on_cluster(run_root, address: Optional[str] = None, *, mode: Optional
                       arch: str = "cpu", workers: Optional[int] = None,
                       on_frame: Optional[Callable[[int, Path], None]] = None) -> RerenderResult:
     """Render every particles/NNNNN.npz of ``run_root`` as Ray tasks, like
-    :func:`~icemelt.render.frames.rerender_run`. ``address``: None (Ray's default:
+    :func:`~icemelt.render.rerender.rerender_run`. ``address``: None (Ray's default:
     RAY_ADDRESS, a running local cluster, else a new local one) or ``ray://HOST:PORT``.
     ``workers``: actors to start (default one per CPU of the cluster, at most one per
     frame). ``on_frame(frame, png)`` is called as each picture is written. Connects
@@ -162,7 +162,7 @@ def render_on_cluster(run_root, address: Optional[str] = None, *, mode: Optional
 
         def submit(worker):
             frame, npz = queue.pop(0)
-            pending[worker.render.remote(frame, _read_npz(npz))] = worker
+            pending[worker.render.remote(frame, read_particle_file(npz))] = worker
 
         for w in pool:
             if queue:

@@ -32,6 +32,8 @@ from icemelt.geometry.lattice import Lattice, block_indices, make_lattice, wall_
 from icemelt.sim.limits import (available_memory_bytes, gib, lattice_points, memory_estimate_bytes,
                             overlaps_domain, surface_bytes, voxelize_bytes, warn_emitters)
 from icemelt.sim.materials import MaterialTable, heat_capacities
+from icemelt.sim.scene_constants import (air_diffusivity, air_reference_density, rest_density,
+                                         sound_speed_default)
 from icemelt.core.neighbors import NEIGHBOR_SKIN, candidate_capacity, neighbor_capacity
 from icemelt.core.phase import PhaseModel
 from icemelt.rigid.contact import RigidParams, damping_ratio, default_stiffness
@@ -363,7 +365,7 @@ def build_particles(loaded, mass_volume: float, wall_layers: int, meshes=None) -
     kind = rep(1, np.int32)
     T = rep(4, np.float32)
     c = np.array(heat_capacities(scene))
-    rest = np.array([_rest_density(scene, k) for k in range(len(KIND_NAMES))], np.float64)
+    rest = np.array([rest_density(scene, k) for k in range(len(KIND_NAMES))], np.float64)
     rest[KIND_AIR] *= scene.air.mass_scale
     rho0 = rest[kind]
     air = kind == KIND_AIR
@@ -383,74 +385,3 @@ def build_particles(loaded, mass_volume: float, wall_layers: int, meshes=None) -
     counts["solid"] -= counts["wall"]
     return BuiltScene(particles=arrays, lattice=lat, object_names=names, counts=counts,
                       n_wall=int(len(walls)), overlaps=overlaps)
-
-
-def air_reference_density(scene) -> float:
-    """rho_ref of the air's pressure split (icemelt.sph.wcsph): eq. (5)'s rest density at
-    the fill temperature, times air.mass_scale (kg/m^3)."""
-    rho = float(scene.materials.air.density) * float(scene.air.mass_scale)
-    return rho / (1.0 + float(scene.air.temperature) * float(scene.air.theta))
-
-
-def air_diffusivity(scene) -> float:
-    """The air's physical thermal diffusivity k / (rho c) at its rest density (m^2/s)."""
-    air = scene.materials.air
-    return float(air.conductivity) / (float(air.density) * float(air.heat_capacity))
-
-
-def _rest_density(scene, kind: int) -> float:
-    return float(getattr(scene.materials, KIND_NAMES[kind]).density)
-
-
-#: Sound speed over the fastest speed of each source (Monaghan 1994): density varies by
-#: about (v / c0)^2, 1% for columns of water and the air's flow; melt water and falling
-#: ice arrive as drops and thin films or as a body, which compress only themselves and
-#: only for a moment, and 4% there is allowed.
-MACH_FLOW = 0.1
-MACH_DROP = 0.2
-
-
-def sound_speed_default(scene, built: BuiltScene) -> float:
-    """c0 (m/s) from what can move fast (docs/model.md, "Pressure"): the largest of
-    sqrt(2 |g| H) / MACH_FLOW for the highest water H above the floor (a column
-    collapsing), sqrt(2 |g| H_ice) / MACH_DROP for the highest ice (melt water and
-    bodies falling from its top), with air the emitters' push speeds and the buoyant
-    speed sqrt(|g| H_dom rho_ratio) over MACH_FLOW (H_dom the domain height, rho_ratio
-    the largest eq. (5) density contrast of the temperatures the scene starts from and
-    drives to), and the fastest initial speed over MACH_FLOW. The air column's own height
-    does not count: still air only compresses by |g| H / c0^2, small against the
-    thermal contrasts that drive it."""
-    g = float(np.linalg.norm(scene.gravity))
-    p = built.particles
-    speeds = [float(np.max(np.linalg.norm(p.v, axis=1))) / MACH_FLOW if p.n else 0.0]
-    if g > 0:
-        gdir = -np.asarray(scene.gravity, np.float64) / g
-        heights = [float(np.dot(c, gdir)) for c in _corners(scene)]
-        floor = min(heights)
-        for kind, mach in ((KIND_WATER, MACH_FLOW), (KIND_ICE, MACH_DROP)):
-            sel = p.kind == kind
-            if sel.any():
-                height = float(np.max(p.x[sel] @ gdir)) - floor + lattice_half(built)
-                speeds.append(math.sqrt(2.0 * g * max(height, built.lattice.spacing)) / mach)
-        if scene.air.enabled and scene.air.theta > 0:
-            temps = [float(t) for t in p.T[p.kind != KIND_SOLID]] if p.n else []
-            temps += [float(e.temperature) for e in scene.emitters if e.temperature is not None]
-            if scene.domain.wall_temperature is not None:
-                temps.append(float(scene.domain.wall_temperature))
-            if temps:
-                lo_t, hi_t = min(temps), max(temps)
-                contrast = scene.air.theta * (hi_t - lo_t) / (1.0 + scene.air.theta * lo_t)
-                speeds.append(math.sqrt(g * (max(heights) - floor) * contrast) / MACH_FLOW)
-    if scene.air.enabled:
-        speeds += [float(np.linalg.norm(e.velocity)) / MACH_FLOW for e in scene.emitters]
-    return max(max(speeds), 1.0)
-
-
-def lattice_half(built: BuiltScene) -> float:
-    return 0.5 * built.lattice.spacing
-
-
-def _corners(scene):
-    lo, hi = scene.domain.lo, scene.domain.hi
-    return [np.array([(lo, hi)[a][0], (lo, hi)[b][1], (lo, hi)[c][2]])
-            for a in (0, 1) for b in (0, 1) for c in (0, 1)]
