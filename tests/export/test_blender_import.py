@@ -1,7 +1,7 @@
 """A real client: Blender (``bpy``, Blender as a Python module) imports a short run's
 ``run.usdc`` headless, as File > Import > USD does.
 
-Blender runs in a child process (tests/unit/blender/import_usd.py), with the Python
+Blender runs in a child process (tests/export/blender/import_usd.py), with the Python
 named by ``ICEMELT_BPY_PYTHON`` or else this one: bpy 4.5 wheels exist for Python 3.11
 only and pin numpy 1.26, so CI keeps them in a separate environment (.ci/run).
 """
