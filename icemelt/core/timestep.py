@@ -18,6 +18,9 @@ from icemelt.core.state import KIND_AIR, KIND_WATER
 #: stability ends at 0.34; 0.25 keeps a margin.
 HEAT_DT_COEFF = 0.25
 
+#: What can set a step's dt (:meth:`StepLimits.limited_by`), and the first step's.
+LIMIT_NAMES = ("cfl", "force", "viscous", "heat", "max_dt", "first step")
+
 
 @dataclass
 class StepLimits:
@@ -30,6 +33,15 @@ class StepLimits:
     heat: float
     dt: float
     contact: float = math.inf
+    max_dt: float = math.inf
+
+    def limited_by(self) -> str:
+        """Which limit set ``dt``: cfl, force, viscous, heat or max_dt (the first of
+        equal ones in that order)."""
+        for name in ("cfl", "force", "viscous", "heat", "max_dt"):
+            if getattr(self, name) <= self.dt:
+                return name
+        return "max_dt"
 
 
 def step_limits(params, materials, scene, alpha_heat: float, a_max: float, v_max: float,
@@ -42,11 +54,12 @@ def step_limits(params, materials, scene, alpha_heat: float, a_max: float, v_max
     heat = HEAT_DT_COEFF * s * s / alpha_heat if alpha_heat > 0 else math.inf
     if scene.sph.frozen:
         return StepLimits(cfl=math.inf, force=math.inf, viscous=math.inf, heat=heat,
-                          dt=min(scene.heat.max_dt, heat))
+                          dt=min(scene.heat.max_dt, heat), max_dt=scene.heat.max_dt)
     nu = max(materials.viscosity[k] / materials.rest_density[k] for k in (KIND_WATER, KIND_AIR))
     cfl = scene.time.cfl * s / (params.sound_speed + v_max)
     force = 0.25 * math.sqrt(s / a_max) if a_max > 0 else math.inf
     viscous = 0.125 * s * s / nu if nu > 0 else math.inf
     contact = rigid.dt_limit if rigid is not None else math.inf
     return StepLimits(cfl=cfl, force=force, viscous=viscous, heat=heat, contact=contact,
-                      dt=min(scene.time.max_dt, cfl, force, viscous, heat))
+                      dt=min(scene.time.max_dt, cfl, force, viscous, heat),
+                      max_dt=scene.time.max_dt)

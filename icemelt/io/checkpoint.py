@@ -74,7 +74,8 @@ _PER_PARTICLE = {"x": ((3,), "f", None), "v": ((3,), "f", None), "h": ((), "f", 
 #: Scalars: name -> ("f" float or "i" integer, lowest value, whether the lowest is excluded).
 _SCALARS = {"time": ("f", 0.0, False), "frame": ("i", 0, False), "steps": ("i", 0, False),
             "dt": ("f", 0.0, True), "initial_ice_mass": ("f", 0.0, False),
-            "next_body_id": ("i", -1, False), "format_version": ("i", 1, False)}
+            "next_body_id": ("i", -1, False), "format_version": ("i", 1, False),
+            "dt_limit": ("i", 0, False)}
 
 
 def _number_kind(a: np.ndarray) -> str:

@@ -39,7 +39,7 @@ from icemelt.rigid.bodies import RigidBodies
 from icemelt.sph.wcsph import WCSPH
 from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_WATER, Particles
 from icemelt.thermal.heat import HeatSolver
-from icemelt.core.timestep import StepLimits, step_limits
+from icemelt.core.timestep import LIMIT_NAMES, StepLimits, step_limits
 from icemelt.core.timing import StageTimers
 
 log = logging.getLogger(__name__)
@@ -147,6 +147,8 @@ class Simulation:
         self.steps = 0
         self.dt = model.dt0
         self.limits = None
+        self.dt_limited_by: dict = {}   # this frame's steps by what set their dt
+        self.dt_why = "first step"      # what set self.dt (timestep.LIMIT_NAMES)
         log.info("simulation: %d particles (%s), h=%.4g m, c0=%.3g m/s, dt=%.3g s", self.n,
                  self.built.counts, self.params.h, self.params.sound_speed, self.dt)
 
@@ -195,6 +197,7 @@ class Simulation:
                                   self.model.alpha_heat, report.a_max, report.v_max,
                                   rigid=self.model.rigid)
         self.dt = self.limits.dt
+        self.dt_why = self.limits.limited_by()
         self.guard.check_dt(self.dt, self.scene.time.min_dt, report.a_max, self.frame, self.steps)
         return dt
 
@@ -205,13 +208,16 @@ class Simulation:
         # a frame starts from fresh lists, so a run resumed from a frame's checkpoint
         # takes the same steps as the run that wrote it
         self.refresh_due = True
+        self.dt_limited_by = {}
         while self.time < t_end - 1e-12:
             remaining = t_end - self.time
             dt = self.dt
+            why = self.dt_why
             if dt >= remaining:
-                dt = remaining
+                dt, why = remaining, "frame end"
             elif dt > 0.5 * remaining:
-                dt = 0.5 * remaining  # two even steps instead of one sliver
+                dt, why = 0.5 * remaining, "frame end"  # two even steps instead of one sliver
+            self.dt_limited_by[why] = self.dt_limited_by.get(why, 0) + 1
             self.step(dt)
             n += 1
         self.time = t_end
@@ -234,7 +240,8 @@ class Simulation:
             "obj": P.model.obj.to_numpy(), "flags": P.model.flags.to_numpy(),
             "body": P.model.body.to_numpy(),
             "time": float(self.time), "frame": int(self.frame), "steps": int(self.steps),
-            "dt": float(self.dt), "initial_ice_mass": float(self.initial_ice_mass),
+            "dt": float(self.dt), "dt_limit": LIMIT_NAMES.index(self.dt_why),
+            "initial_ice_mass": float(self.initial_ice_mass),
             **({"next_body_id": int(self.rigid.next_id), "body_q": self.rigid.q.to_numpy()}
                if self.rigid is not None else {}),
         }
@@ -264,6 +271,8 @@ class Simulation:
         self.frame = int(d["frame"])
         self.steps = int(d["steps"])
         self.dt = float(d["dt"])
+        limit = int(d.get("dt_limit", -1))
+        self.dt_why = LIMIT_NAMES[limit] if 0 <= limit < len(LIMIT_NAMES) else "first step"
         self.initial_ice_mass = float(d["initial_ice_mass"])
         self.refresh_due = True
 
@@ -301,7 +310,9 @@ class Simulation:
         """Per kind (walls excluded): counts, mass (kg), mean temperature (degC); kinetic
         energy (J) of the fluids, thermal energy (J, enthalpy from ice at the melting
         point, walls and fixed-temperature solids included), melted fraction of the ice
-        present at the start (by mass, partial melting counted)."""
+        present at the start (by mass, partial melting counted); the last frame's steps
+        by the limit that set their dt (``dt_limited_by``: cfl, force, viscous, heat,
+        max_dt, frame end, first step)."""
         self._reduce_out.fill(0)
         self._reduce()
         blocks = self._reduce_out.to_numpy().astype(np.float64)
@@ -321,6 +332,7 @@ class Simulation:
             "mean_temperature": {k: (float(r[i, 4] / r[i, 0]) if r[i, 0] > 0 else None)
                                  for i, k in enumerate(KIND_NAMES)},
             "melted_fraction": float(melted),
+            "dt_limited_by": dict(self.dt_limited_by),
             **self._body_diagnostics(),
         }
 
