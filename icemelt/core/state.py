@@ -14,7 +14,7 @@ Three groups (after Warp's Model/State split):
                 has been in contact with other kinds: the interface model of
                 :mod:`icemelt.thermal.heat`; 0 for every other particle);
   * ``scratch`` recomputed every step, never reordered: rho (kg/m^3), p (Pa),
-                vol (m^3, particle volume 1/sum_j W_ij), a (m/s^2), kth (W/(m K),
+                vol (m^3, particle volume 1/sum_j W_ij), a (m/s^2), k_cond (W/(m K),
                 0 when insulated), contact (1 for air next to other kinds this step).
 All fields use SOA layout, so a pass that reads only x streams only x.
 """
@@ -103,7 +103,7 @@ class Particles:
         self.vol = ti.field(ti.f32, n)
         self.a = ti.Vector.field(3, ti.f32, n)
         self.contact = ti.field(ti.i32, n)   # air next to other kinds this step (0/1)
-        self.kth = ti.field(ti.f32, n)   # conductivity, 0 if insulated (W/(m K))
+        self.k_cond = ti.field(ti.f32, n)   # conductivity, 0 if insulated (W/(m K))
         self.load(arrays)
 
     def load(self, arrays: ParticleArrays) -> None:

@@ -64,7 +64,7 @@ class RigidBodies(BodyMotion):
     def __init__(self, particles, grid, params: RigidParams, n_ice: int, guard):
         self.P = particles
         self.grid = grid
-        self.prm = params
+        self.params = params
         self.guard = guard
         n = particles.n
         first = int(particles.model.body.to_numpy().max(initial=-1)) + 1
@@ -103,7 +103,7 @@ class RigidBodies(BodyMotion):
 
     def _make_tasks(self):
         P = self.P
-        d = self.prm.diameter
+        d = self.params.diameter
         reach2 = 3.0 * d * d  # a face contact needs |r| < sqrt(3) d (gap and two tents < d)
         link2 = (1.5 * d) ** 2
         orphan = self.orphan
@@ -205,7 +205,7 @@ class RigidBodies(BodyMotion):
 
     @ti.kernel
     def _sum_inertia(self, n: ti.i32, force: ti.i32):
-        s2 = ti.static(1e-3 * self.prm.diameter ** 2)
+        s2 = ti.static(1e-3 * self.params.diameter ** 2)
         eye = ti.Matrix.identity(ti.f32, 3)
         for i in range(n):
             b = self.P.model.body[i]
@@ -274,7 +274,7 @@ class RigidBodies(BodyMotion):
         self._detach(n)
         self._join_frozen(n)
         force = False
-        if not self._built or self.steps % self.prm.split_every == 0:
+        if not self._built or self.steps % self.params.split_every == 0:
             self._adopt_orphans(n)
             self.pieces.find(n, self.next_id)
             c = self.counter.to_numpy()
@@ -318,7 +318,7 @@ class RigidBodies(BodyMotion):
         for t in range(self.n_near[None]):
             j = self.near[t]
             occupied = 0
-            self.grid.scan(j, self.P.state.x, ti.static(1.25 * self.prm.diameter),
+            self.grid.scan(j, self.P.state.x, ti.static(1.25 * self.params.diameter),
                            self._faces_task, occupied)
             self.exposed[j] = ~occupied & 63
 

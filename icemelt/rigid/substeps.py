@@ -73,9 +73,9 @@ class BodyMotion:
 
     def _make_contact_task(self):
         P = self.P
-        d = self.prm.diameter
-        k = self.prm.stiffness
-        zeta = self.prm.zeta
+        d = self.params.diameter
+        k = self.params.stiffness
+        zeta = self.params.zeta
         reach2 = 3.0 * d * d  # a face contact needs |r| < sqrt(3) d (gap and two tents < d)
 
         @ti.func
@@ -100,7 +100,7 @@ class BodyMotion:
                     if w > 0.0:
                         inv, damped = share(acc.b, acc.inv, acc.r, n_j)
                         f = face_contact_force(r_vec, n_j, acc.v, acc.u, 1.0 / inv, acc.dt, d, k,
-                                               zeta * damped, ti.static(self.prm.mu_solid))
+                                               zeta * damped, ti.static(self.params.mu_solid))
                         acc.f += f   # the patch counts every overlapping contact, so
                         acc.w += w   # a clipped one (f_n = 0) keeps its dashpot damped
                         acc.arm += w * acc.r.cross(n_j)
@@ -129,7 +129,7 @@ class BodyMotion:
                     f_loc = face_contact_force(r_loc, n_loc, Rt @ (sign * (acc.v - v_j)),
                                                Rt @ (sign * (acc.u - u_j)), 1.0 / (inv + inv_j),
                                                acc.dt, d, k, zeta * damped * damped_j,
-                                               ti.static(self.prm.mu_ice))
+                                               ti.static(self.params.mu_ice))
                     acc.f += sign * (R @ f_loc)
                     acc.w += w
                     acc.arm += w * acc.r.cross(n)
@@ -139,7 +139,7 @@ class BodyMotion:
                 n = r_vec / r
                 inv, damped = share(acc.b, acc.inv, acc.r, n)
                 acc.f += contact_force(r_vec, r, acc.v, acc.u, 1.0 / inv, acc.dt, d, k,
-                                       zeta * damped, ti.static(self.prm.mu_ice))
+                                       zeta * damped, ti.static(self.params.mu_ice))
                 acc.w += 1.0
                 acc.arm += acc.r.cross(n)
 
@@ -254,12 +254,12 @@ class BodyMotion:
 
     def advance(self, n: int, dt: float, stamp: int) -> None:
         """Exposed faces of the solid particles near ice; the fluid force per body; then
-        ``prm.substeps(dt)`` sub-steps of contacts, body integration and rigid placement."""
+        ``params.substeps(dt)`` sub-steps of contacts, body integration and rigid placement."""
         self._mark_near(n, stamp)
         self._exposed_faces()
         self._begin_step()
         self._sum_fluid(n)
-        k = self.prm.substeps(dt)
+        k = self.params.substeps(dt)
         h = dt / k
         for s in range(k):
             self._sum_contacts(h)

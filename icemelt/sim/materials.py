@@ -102,10 +102,10 @@ class MaterialFields:
         self.mu = ti.field(ti.f32, n)     # effective viscosity (Pa s)
         self.k = ti.field(ti.f32, n)      # conductivity (W/(m K))
         self.c = ti.field(ti.f32, n)      # heat capacity (J/(kg K))
-        self.tmf = ti.field(ti.f32, n)    # thermal-mass factor (-)
+        self.thermal_mass_factor = ti.field(ti.f32, n)    # thermal-mass factor (-)
         for i in range(n):
             self.rho0[i] = table.rest_density[i]
             self.mu[i] = table.viscosity[i]
             self.k[i] = table.conductivity[i]
             self.c[i] = table.heat_capacity[i]
-            self.tmf[i] = table.thermal_mass_factor[i]
+            self.thermal_mass_factor[i] = table.thermal_mass_factor[i]

@@ -294,7 +294,8 @@ class Simulation:
             for i in range(blk * REDUCE_BLOCK, ti.min((blk + 1) * REDUCE_BLOCK, self.n)):
                 k = self.particles.model.kind[i]
                 if self.particles.model.obj[i] >= 0:
-                    m = ti.cast(self.particles.model.m[i] * self.materials.tmf[k], self._acc_type)  # physical mass
+                    m = ti.cast(self.particles.model.m[i] * self.materials.thermal_mass_factor[k],
+                                self._acc_type)  # physical mass
                     v = self.particles.state.v[i]
                     h = self.particles.state.h[i]
                     self._reduce_out[blk, k, 0] += 1.0

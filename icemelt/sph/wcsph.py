@@ -124,7 +124,7 @@ class WCSPH:
         self.heat = heat
         self._has_heat = heat is not None
         self.grid = grid
-        self.prm = params
+        self.params = params
         self.mat = materials
         self.guard = guard
         self.active = ti.field(ti.i32, particles.n)
@@ -150,8 +150,8 @@ class WCSPH:
         self._make_tasks()
 
     def _make_tasks(self):
-        h = self.prm.h
-        kappa = self.prm.kappa
+        h = self.params.h
+        kappa = self.params.kappa
         P = self.P
 
         @ti.func
@@ -176,7 +176,7 @@ class WCSPH:
                     mu_j = acc.mu        # no-slip wall: the fluid's own viscosity
                     # solids are still; rigid ice is a boundary moving at its stored
                     # rigid velocity (static ice has v = 0 in that case too)
-                    if ti.static(not self.prm.rigid) or kind_j == KIND_SOLID:
+                    if ti.static(not self.params.rigid) or kind_j == KIND_SOLID:
                         v_j = ti.Vector([0.0, 0.0, 0.0])
                 grad = kappa * cubic_grad(r_vec, r, h)
                 if kind_j == KIND_AIR:
@@ -214,14 +214,15 @@ class WCSPH:
                 acc.pw += P.p[j] * w
                 rho_j = P.rho[j]
                 if P.model.kind[j] == KIND_AIR:   # air's body force is g (1 - rho_ref / rho)
-                    rho_j -= ti.static(self.prm.air_reference_density)
+                    rho_j -= ti.static(self.params.air_reference_density)
                 acc.rw += (rho_j * w) * r_vec
-                if ti.static(self.prm.buoyancy_sigma > 0.0):
+                if ti.static(self.params.buoyancy_sigma > 0.0):
                     if P.model.kind[j] == KIND_AIR:  # eq. (6) is part of air's body force
-                        b = buoyancy_acceleration(P.state.T[j], self.prm.buoyancy_sigma,
-                                                  self.prm.buoyancy_t_max)
-                        b_rho = P.rho[j] * b - ti.static(self.prm.air_reference_density * self._b_ref)
-                        acc.bw += (b_rho * w) * r_vec.dot(ti.Vector(ti.static(self.prm.up)))
+                        b = buoyancy_acceleration(P.state.T[j], self.params.buoyancy_sigma,
+                                                  self.params.buoyancy_t_max)
+                        b_rho = P.rho[j] * b - ti.static(
+                            self.params.air_reference_density * self._b_ref)
+                        acc.bw += (b_rho * w) * r_vec.dot(ti.Vector(ti.static(self.params.up)))
 
         self._density_task = density_task
         self._wall_pressure_task = wall_pressure_task
@@ -237,7 +238,7 @@ class WCSPH:
         """Whether particle i gathers a neighbour list in :meth:`density_pressure`, now
         or after a phase change (ice and water swap kinds, objects stay objects)."""
         keep = self._moves(self.P.model.kind[i])
-        if ti.static(self.prm.gather_static):
+        if ti.static(self.params.gather_static):
             keep = keep or self.P.model.obj[i] >= 0
         return keep
 
@@ -251,11 +252,11 @@ class WCSPH:
         h + skin of a face lends (a fifth of the developed dam break's; lending from all
         of it took 3.4 ms per collect there)."""
         lends = self._moves(self.P.model.kind[i])
-        if ti.static(not self.prm.listless_objects):
+        if ti.static(not self.params.listless_objects):
             x = self.P.state.x[i]
             reach = ti.static((self.grid.h + self.grid.skin) * (1.0 + 1e-5))
-            lo = ti.Vector(ti.static(self.prm.box_lo))
-            hi = ti.Vector(ti.static(self.prm.box_hi))
+            lo = ti.Vector(ti.static(self.params.box_lo))
+            hi = ti.Vector(ti.static(self.params.box_hi))
             gap = ti.min((x - lo).min(), (hi - x).min())
             lends = lends and gap < reach
         return lends
@@ -263,7 +264,7 @@ class WCSPH:
     @ti.kernel
     def density_pressure(self, n: ti.i32):
         """rho, V and p of every particle (one pass over neighbours)."""
-        up = ti.Vector(ti.static(self.prm.up))
+        up = ti.Vector(ti.static(self.params.up))
         for i in range(n):
             if ti.static(self._has_heat):
                 self.heat.prepare(i)
@@ -271,29 +272,29 @@ class WCSPH:
             rho0 = self.mat.rho0[kind]
             if self._moves(kind):
                 delta = 0.0
-                self.grid.gather_masked(i, self.P.state.x, ti.static(self.prm.h),
+                self.grid.gather_masked(i, self.P.state.x, ti.static(self.params.h),
                                         self._density_task, delta)
-                delta *= ti.static(self.prm.kappa)
+                delta *= ti.static(self.params.kappa)
                 rho = self.P.model.m[i] * delta
                 self.P.rho[i] = rho
                 self.P.vol[i] = 1.0 / delta
                 if kind == KIND_AIR:  # eq. (5) rest density, eq. (4) clipped pressure
-                    rho0 = air_rest_density(rho0, self.P.state.T[i], self.prm.air_theta)
+                    rho0 = air_rest_density(rho0, self.P.state.T[i], self.params.air_theta)
                     # the absolute pressure p_h + p' is clipped at zero (module docstring)
-                    p_air = linear_eos(rho, rho0, ti.static(self.prm.stiffness), False)
+                    p_air = linear_eos(rho, rho0, ti.static(self.params.stiffness), False)
                     depth = ti.static(self._top) - self.P.state.x[i].dot(up)
                     self.P.p[i] = ti.max(p_air, -ti.static(self._p_ref_gradient) * ti.max(depth, 0.0))
                 else:
-                    self.P.p[i] = linear_eos(rho, rho0, ti.static(self.prm.stiffness),
-                                             ti.static(self.prm.clamp_negative_pressure))
+                    self.P.p[i] = linear_eos(rho, rho0, ti.static(self.params.stiffness),
+                                             ti.static(self.params.clamp_negative_pressure))
             else:
-                if ti.static(self.prm.gather_static):
+                if ti.static(self.params.gather_static):
                     if self.P.model.obj[i] >= 0:
                         unused = 0.0
-                        self.grid.gather_masked(i, self.P.state.x, ti.static(self.prm.h),
+                        self.grid.gather_masked(i, self.P.state.x, ti.static(self.params.h),
                                                 self._density_task, unused)
                 self.P.rho[i] = rho0
-                self.P.vol[i] = 1.0 * self.prm.lattice_volume
+                self.P.vol[i] = 1.0 * self.params.lattice_volume
                 self.P.p[i] = 0.0
 
     @ti.kernel
@@ -307,7 +308,7 @@ class WCSPH:
         force; with g alone a floor under air with eq. (6) held it up too hard and a
         ceiling too little: the layers next to them rose at ~half the lift).
         """
-        g = ti.Vector(ti.static(self.prm.gravity))
+        g = ti.Vector(ti.static(self.params.gravity))
         for i in range(n):
             todo = False
             if ti.static(self._lent_lists):   # a boundary particle with fluid candidates
@@ -320,12 +321,12 @@ class WCSPH:
                     self.grid.for_each_candidate(i, self.P.state.x, self._wall_pressure_task, acc)
                 else:
                     self.active[i] = 0
-                    self.grid.scan(i, self.P.state.x, ti.static(self.prm.h),
+                    self.grid.scan(i, self.P.state.x, ti.static(self.params.h),
                                    self._wall_pressure_task, acc)
                 p = 0.0
                 if acc.w > 0.0:
                     p = (acc.pw + g.dot(acc.rw) + acc.bw) / acc.w
-                    if ti.static(self.prm.clamp_negative_pressure):
+                    if ti.static(self.params.clamp_negative_pressure):
                         p = ti.max(p, 0.0)
                 self.P.p[i] = p
 
@@ -335,15 +336,15 @@ class WCSPH:
         ice, also of every ice particle in a body: the force of the fluid on it over
         its mass, plus gravity (the rigid stage sums m a per body)."""
         self.guard.reset(A2_FLUID)
-        g = ti.Vector(ti.static(self.prm.gravity))
-        up = ti.Vector(ti.static(self.prm.up))
+        g = ti.Vector(ti.static(self.params.gravity))
+        up = ti.Vector(ti.static(self.params.up))
         for i in range(n):
             kind = self.P.model.kind[i]
             a = ti.Vector([0.0, 0.0, 0.0])
             if self._moves(kind):
                 s_air = 1.0
                 if kind != KIND_AIR:
-                    s_air = ti.static(self.prm.air_force_scale)
+                    s_air = ti.static(self.params.air_force_scale)
                 acc = ForceAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=self.P.state.v[i],
                                p=self.P.p[i], vol=self.P.vol[i], mu=self.mat.mu[kind],
                                s_air=s_air)
@@ -351,17 +352,18 @@ class WCSPH:
                 a = acc.f / self.P.model.m[i] + g
                 if kind == KIND_AIR:   # the weight of the reference air is carried (docstring)
                     f_ref = g + up * ti.static(self._b_ref)
-                    a -= f_ref * (ti.static(self.prm.air_reference_density) / self.P.rho[i])
-                if ti.static(self.prm.buoyancy_sigma > 0.0):
+                    a -= f_ref * (ti.static(self.params.air_reference_density) / self.P.rho[i])
+                if ti.static(self.params.buoyancy_sigma > 0.0):
                     if kind == KIND_AIR:  # eq. (6), against gravity (none without it)
                         a += up * buoyancy_acceleration(
-                            self.P.state.T[i], self.prm.buoyancy_sigma, self.prm.buoyancy_t_max)
+                            self.P.state.T[i], self.params.buoyancy_sigma,
+                            self.params.buoyancy_t_max)
                 self.guard.max_bits(A2_FLUID, a.dot(a))
-            elif ti.static(self.prm.rigid):
+            elif ti.static(self.params.rigid):
                 if kind == KIND_ICE and self.P.model.body[i] >= 0:
                     acc = ForceAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=self.P.state.v[i],
                                    p=self.P.p[i], vol=self.P.vol[i], mu=0.0,
-                                   s_air=ti.static(self.prm.air_force_scale))
+                                   s_air=ti.static(self.params.air_force_scale))
                     self.grid.for_each_neighbor(i, self.P.state.x, self._ice_force_task, acc)
                     a = acc.f / self.P.model.m[i] + g
             self.P.a[i] = a
@@ -380,8 +382,8 @@ class WCSPH:
             for c in ti.static(range(3)):
                 self.guard.reset(D_POS + c)
                 self.guard.reset(D_NEG + c)
-        lo = ti.Vector(ti.static(self.prm.box_lo))
-        hi = ti.Vector(ti.static(self.prm.box_hi))
+        lo = ti.Vector(ti.static(self.params.box_lo))
+        hi = ti.Vector(ti.static(self.params.box_hi))
         for i in range(n):
             if self._moves(self.P.model.kind[i]):
                 v = self.P.state.v[i] + dt * self.P.a[i]

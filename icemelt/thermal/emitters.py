@@ -140,7 +140,7 @@ class Emitters:
                             h = self.P.state.h[i]
                             self.P.state.h[i] = h + (self.value[e] - h) * w
                         else:
-                            m_th = self.P.model.m[i] * self.mat.tmf[KIND_AIR]
+                            m_th = self.P.model.m[i] * self.mat.thermal_mass_factor[KIND_AIR]
                             share = self.heat.volume(i) / ti.max(self.vsum[e], 1e-30)
                             self.P.state.h[i] += self.value[e] * share * dt / m_th
                         if self.push[e]:

@@ -67,7 +67,7 @@ class HeatSolver:
         self.P = particles
         self.grid = grid
         self.h = float(h)
-        self.prm = params
+        self.params = params
         self.mat = materials
         self.guard = guard   # particles with a NaN/inf enthalpy go into guard.stats
         alpha = max(float(params.air_alpha), 1e-30)
@@ -84,8 +84,8 @@ class HeatSolver:
         def conduction_task(i, j, r_vec, r2, acc: ti.template()):
             if r2 > 0.0:
                 k_i = acc.k
-                k_j = P.kth[j]
-                if ti.static(self.prm.interface):
+                k_j = P.k_cond[j]
+                if ti.static(self.params.interface):
                     kind_j = P.model.kind[j]
                     if acc.kind == KIND_AIR and kind_j != KIND_AIR:
                         k_i *= acc.e
@@ -113,12 +113,12 @@ class HeatSolver:
         kind = self.P.model.kind[i]
         rho0 = self.mat.rho0[kind]
         if kind == KIND_AIR:
-            rho0 = air_rest_density(rho0, self.P.state.T[i], self.prm.air_theta)
+            rho0 = air_rest_density(rho0, self.P.state.T[i], self.params.air_theta)
         return self.P.model.m[i] / rho0
 
     @ti.func
     def prepare(self, i):
-        """Per-particle conduction input kth of particle i, for its neighbours (called
+        """Per-particle conduction input k_cond of particle i, for its neighbours (called
         by the density pass, after the reorder and before conduction). The conduction
         volume is the particle's SPH volume 1 / sum_j W_ij of the same pass (the
         lattice volume for boundaries): the volume it occupies, whatever its rest
@@ -126,7 +126,7 @@ class HeatSolver:
         k = self.mat.k[self.P.model.kind[i]]
         if self.P.model.flags[i] & FLAG_INSULATED:
             k = 0.0
-        self.P.kth[i] = k
+        self.P.k_cond[i] = k
 
     @ti.kernel
     def conduct(self, n: ti.i32, dt: ti.f32):
@@ -139,15 +139,16 @@ class HeatSolver:
             if self.P.model.obj[i] >= 0 and flags & (FLAG_FIXED_T | FLAG_INSULATED) == 0:
                 kind = self.P.model.kind[i]
                 e = 1.0
-                if ti.static(self.prm.interface):
+                if ti.static(self.params.interface):
                     if kind == KIND_AIR:
                         e = self.enhancement(self.P.state.tc[i], dt)
-                acc = HeatAcc(q=0.0, T=self.P.state.T[i], k=self.P.kth[i], vol=self.P.vol[i],
+                acc = HeatAcc(q=0.0, T=self.P.state.T[i], k=self.P.k_cond[i], vol=self.P.vol[i],
                               kind=kind, e=e, dt=dt, touch=0)
                 self.grid.for_each_neighbor(i, self.P.state.x, self._conduction_task, acc)
-                self.P.state.h[i] += dt * acc.q / (self.P.model.m[i] * self.mat.tmf[kind])
+                m_th = self.P.model.m[i] * self.mat.thermal_mass_factor[kind]
+                self.P.state.h[i] += dt * acc.q / m_th
                 touch = acc.touch
-            if ti.static(self.prm.interface):
+            if ti.static(self.params.interface):
                 self.P.contact[i] = touch
 
     @ti.kernel
@@ -155,7 +156,7 @@ class HeatSolver:
         """New kind (melting / freezing) and temperature from h, every particle; the
         contact age of air (interface model)."""
         for i in range(n):
-            if ti.static(self.prm.interface):
+            if ti.static(self.params.interface):
                 if self.P.model.kind[i] == KIND_AIR:
                     self.P.state.tc[i] = (self.P.state.tc[i] + dt) if self.P.contact[i] else 0.0
             if self.P.model.flags[i] & FLAG_FIXED_T == 0:
@@ -163,10 +164,10 @@ class HeatSolver:
                 h = self.P.state.h[i]
                 if (ti.bit_cast(h, ti.i32) & 0x7F800000) == 0x7F800000:
                     self.guard.count_bad_enthalpy()
-                new = self.prm.phase.next_kind(kind, h)
+                new = self.params.phase.next_kind(kind, h)
                 if new != kind:
                     self.P.model.kind[i] = new
-                    if new == KIND_ICE and ti.static(not self.prm.rigid_ice):
+                    if new == KIND_ICE and ti.static(not self.params.rigid_ice):
                         self.P.state.v[i] = ti.Vector([0.0, 0.0, 0.0])   # static ice
-                self.P.state.T[i] = self.prm.phase.temperature(new, h, self.mat.c[KIND_ICE],
+                self.P.state.T[i] = self.params.phase.temperature(new, h, self.mat.c[KIND_ICE],
                                                       self.mat.c[KIND_WATER], self.mat.c[new])
