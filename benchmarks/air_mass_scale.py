@@ -36,10 +36,6 @@ G = 9.81
 THETA = 1.0 / 273.15
 
 
-def run_to(sim, t_end):
-    while sim.time < t_end - 1e-9:
-        sim.step(min(sim.dt, t_end - sim.time))
-
 
 def parcel(mass_scale, steps, spacing=0.025, T_p=60.0, T_a=20.0):
     """The parcel's predicted and measured accelerations (m/s^2) over ``steps`` steps."""
@@ -94,7 +90,7 @@ def support(mass_scale, air=True, spacing=0.025, t_settle=0.3, t_end=0.4):
         sc["air"] = {"enabled": True, "temperature": 0.0, "mass_scale": mass_scale}
     sim = Simulation(scene_from_dict(sc))
     wall = time.perf_counter()
-    run_to(sim, t_settle)
+    sim.run_until(t_settle)
     forces = []
     while sim.time < t_end - 1e-9:
         sim.step()

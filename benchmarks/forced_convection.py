@@ -86,8 +86,7 @@ def run(spacing, U, D, windows, T_air, speedup, frozen, width):
     ice, x_ice = {0.0: m_ice0}, {}
     times = sorted({t for w in windows for t in w} | {t_end * k / 8 for k in range(1, 9)})
     for t in times:
-        while sim.time < t - 1e-9:
-            sim.step(min(sim.dt, t - sim.time))
+        sim.run_until(t)
         ice[t] = m_ice0 * (1.0 - sim.diagnostics()["melted_fraction"])
         p = sim.particles.to_numpy()
         x_ice[t] = float(p["x"][p["kind"] == KIND_ICE, 0].mean())

@@ -45,10 +45,6 @@ def cube_scene(spacing, speedup, t_ice, t_air):
     }
 
 
-def run_to(sim, t_end):
-    while sim.time < t_end - 1e-9:
-        sim.step(min(sim.dt, t_end - sim.time))
-
 
 def melt_rate(spacing, speedup, window, t_ice, t_air):
     """Melted mass rate (kg/s) over ``window`` (t0, t1) (s), with what the table shows."""
@@ -60,7 +56,7 @@ def melt_rate(spacing, speedup, window, t_ice, t_air):
     wall = time.perf_counter()
     ice = {}
     for t in window:
-        run_to(sim, t)
+        sim.run_until(t)
         d = sim.diagnostics()
         ice[t] = m0 * (1.0 - d["melted_fraction"])
         T_ice = d["mean_temperature"]["ice"]
@@ -79,7 +75,7 @@ def warming_rate(spacing, speedup, duration, t_ice, t_air):
 
     sim = Simulation(scene_from_dict(cube_scene(spacing, speedup, t_ice, t_air)))
     T0 = sim.diagnostics()["mean_temperature"]["ice"]
-    run_to(sim, duration)
+    sim.run_until(duration)
     d = sim.diagnostics()
     return {"rate": (d["mean_temperature"]["ice"] - T0) / duration,
             "T1": d["mean_temperature"]["ice"], "melted": d["melted_fraction"], "n": sim.n,

@@ -46,8 +46,7 @@ def plume(spacing, t_end, every, T_room=30.0, T_heater=60.0):
     wall = time.perf_counter()
     for k in range(1, int(round(t_end / every)) + 1):
         t = k * every
-        while sim.time < t - 1e-9:
-            sim.step(min(sim.dt, t - sim.time))
+        sim.run_until(t)
         p = sim.particles.to_numpy()
         air, x = p["kind"] == KIND_AIR, p["x"]
         col = air & (np.abs(x[:, 0] - cx) < 0.05) & (np.abs(x[:, 1] - cy) < 0.05)
@@ -90,7 +89,7 @@ def parcel(spacing, t_end, every, T_p=60.0, T_a=20.0):
     wall = time.perf_counter()
     for k in range(1, int(round(t_end / every)) + 1):
         t = k * every
-        while sim.time < t - 1e-9:
+        while sim.time < t - 1e-9:   # the fastest rise over every step, not only at t
             sim.step(min(sim.dt, t - sim.time))
             w_max = max(w_max, heights(sim.particles.to_numpy())[1])
         z, w, za = heights(sim.particles.to_numpy())

@@ -201,6 +201,16 @@ class Simulation:
         self.guard.check_dt(self.dt, self.scene.time.min_dt, report.a_max, self.frame, self.steps)
         return dt
 
+    def run_until(self, t_end: float) -> int:
+        """Step with the adaptive dt, the last step shortened to land on ``t_end`` (s);
+        returns the number of steps. For studies and tests that sample a run at times
+        of their own (``advance_frame`` steps to the next output frame)."""
+        n = 0
+        while self.time < t_end - 1e-9:
+            self.step(min(self.dt, t_end - self.time))
+            n += 1
+        return n
+
     def advance_frame(self) -> int:
         """Step until the next output frame time; returns the number of steps taken."""
         t_end = (self.frame + 1) / self.scene.time.fps

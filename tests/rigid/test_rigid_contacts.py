@@ -21,10 +21,6 @@ def _box(size, pos, kind="ice", **kw):
     return {"kind": kind, "primitive": {"type": "box", "size": list(size)}, "position": list(pos), **kw}
 
 
-def _run_to(sim, t_end):
-    while sim.time < t_end - 1e-9:
-        sim.step(min(sim.dt, t_end - sim.time))
-
 
 def _positions(sim):
     d = sim.diagnostics()
@@ -119,9 +115,9 @@ def test_tall_block_held_by_friction_does_not_creep():
     _, g = _tilted(0.15)
     sim = _sim([_box([0.15, 0.1, 0.5], [0.2, 0.15, 0.25])], [0.4, 0.3, 0.55], gravity=g,
                rigid={"friction_solid": 0.3})
-    _run_to(sim, 0.1)
+    sim.run_until(0.1)
     x0 = _bottom_x(sim)
-    _run_to(sim, 1.1)
+    sim.run_until(1.1)
     assert abs(_bottom_x(sim) - x0) < 0.05 * S, (_bottom_x(sim) - x0) / S
 
 
@@ -132,9 +128,9 @@ def _stack(tan_angle, duration):
     th, g = _tilted(tan_angle)
     sim = _sim([_box([0.1, 0.1, 0.1], [0.2, 0.125, 0.05]), _box([0.1, 0.1, 0.1], [0.2, 0.125, 0.15])],
                [0.6, 0.25, 0.3], gravity=g)
-    _run_to(sim, 0.1)
+    sim.run_until(0.1)
     p0 = _positions(sim)
-    _run_to(sim, 0.1 + duration)
+    sim.run_until(0.1 + duration)
     p1 = _positions(sim)
     rel = (p1[1] - p1[0])[0] - (p0[1] - p0[0])[0]
     mu = 0.1   # rigid.friction_ice default
@@ -170,7 +166,7 @@ def test_cube_on_support_in_air_presses_with_its_weight():
     sc_objects = [_box([0.1, 0.1, 0.1], [0.15, 0.15, 0.15]),
                   _box([0.15, 0.15, 0.1], [0.15, 0.15, 0.05], kind="solid")]
     sim = _sim(sc_objects, [0.3, 0.3, 0.35], air={"enabled": True, "temperature": 0.0})
-    _run_to(sim, 0.3)
+    sim.run_until(0.3)
     forces = []
     while sim.time < 0.4:
         sim.step()

@@ -13,10 +13,6 @@ G = 9.81
 THETA = 1.0 / 273.15
 
 
-def _run_until(sim, t_end):
-    while sim.time < t_end - 1e-9:
-        sim.step(min(sim.dt, t_end - sim.time))
-
 
 # -- buoyancy, eq. (5) and (6) ----------------------------------------------------------
 
@@ -160,7 +156,7 @@ def _downdraft(s, t_end=1.5, t_start=0.5):
     sim = _ice_block(s)
     near, band = [], []
     while sim.time < t_end - 1e-9:
-        _run_until(sim, sim.time + 0.05)
+        sim.run_until(sim.time + 0.05)
         if sim.time > t_start - 1e-9:
             p = sim.particles.to_numpy()
             d, lo, hi, H = _side_distance(p, s)
@@ -208,7 +204,7 @@ def test_heater_plume_rises():
         "air": {"enabled": True, "temperature": 30.0},
         "emitters": [{"region": {"type": "box", "lo": [0.075, 0.075, 0.15], "hi": [0.175, 0.175, 0.2]},
                       "temperature": 60.0, "relax_time": 0.05}]}))
-    _run_until(sim, 0.8)
+    sim.run_until(0.8)
     p = sim.particles.to_numpy()
     air, x = p["kind"] == KIND_AIR, p["x"]
     col = air & (np.abs(x[:, 0] - 0.125) < 0.05) & (np.abs(x[:, 1] - 0.125) < 0.05)
@@ -239,7 +235,7 @@ def _sphere_h(U, windows, frozen=False, s=0.025, D=0.1, T_air=30.0, speedup=2000
     m0 = sim.initial_ice_mass
     ice, x_ice = {}, {}
     for t in sorted({t for w in windows for t in w}):
-        _run_until(sim, t)
+        sim.run_until(t)
         ice[t] = m0 * (1.0 - sim.diagnostics()["melted_fraction"])
         p = sim.particles.to_numpy()
         x_ice[t] = p["x"][p["kind"] == KIND_ICE, 0].mean()

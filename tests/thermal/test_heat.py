@@ -19,10 +19,6 @@ def _central(x, lo, hi, margin):
             & (x[:, 2] > lo[2] + margin) & (x[:, 2] < hi[2] - margin))
 
 
-def _run_until(sim, t_end):
-    while sim.time < t_end - 1e-9:
-        sim.step(min(sim.dt, t_end - sim.time))
-
 
 def test_conduction_matches_erf_profile():
     """1-D conduction between water at 10 and 30 degC: L2 error <= 2% of the jump."""
@@ -36,7 +32,7 @@ def test_conduction_matches_erf_profile():
     sim = Simulation(loaded)
     alpha = WATER["conductivity"] / (WATER["density"] * WATER["heat_capacity"])
     t_end = (4 * s) ** 2 / alpha  # profile half-width 2 sqrt(alpha t) = 8 spacings
-    _run_until(sim, t_end)
+    sim.run_until(t_end)
     p = sim.particles.to_numpy()
     m = (p["kind"] == KIND_WATER) & _central(p["x"], lo, hi, 2 * s)
     x = p["x"][m, 0] - L / 2
@@ -70,7 +66,7 @@ def test_two_material_contact_temperature(L=0.4):
     e_s = math.sqrt(solid["conductivity"] * solid["density"] * solid["heat_capacity"])
     t_c = (e_w * T1 + e_s * T2) / (e_w + e_s)
     t_end = (5 * s) ** 2 / a_w
-    _run_until(sim, t_end)
+    sim.run_until(t_end)
     p = sim.particles.to_numpy()
     m = _central(p["x"], lo, hi, 2 * s) & (p["obj"] >= 0)
     x = p["x"][m, 0] - L / 2
@@ -119,7 +115,7 @@ def _stefan_front(ice_density):
     out = []
     for front_target in (6 * s, 12 * s):
         t = (front_target / (2 * lam)) ** 2 / alpha
-        _run_until(sim, t)
+        sim.run_until(t)
         p = sim.particles.to_numpy()
         m = _central(p["x"], lo, hi, 2 * s) & (p["x"][:, 0] > face) & (p["obj"] >= 0)
         n_cols = m.sum() / n_ice
@@ -191,7 +187,7 @@ def test_hot_air_rises_cold_air_sinks(temperature, direction):
         return p["x"][p["obj"] == 0, 2].mean(), p["x"][ambient, 2].mean()
 
     z0, z0_amb = heights(sim.particles.to_numpy())
-    _run_until(sim, 0.3)
+    sim.run_until(0.3)
     z, z_amb = heights(sim.particles.to_numpy())
     # against the ambient air, which settles a little under its own weight (the sound
     # speed is sized from what moves fast, not from the air column: docs/model.md)
@@ -205,7 +201,7 @@ def test_emitter_heats_where_it_points():
     gun = {"region": {"type": "box", "lo": [0.02, 0.1, 0.1], "hi": [0.08, 0.2, 0.2]},
            "temperature": 90.0, "velocity": [1.5, 0.0, 0.0], "relax_time": 0.02}
     sim = Simulation(_air_scene([], [gun], size=(0.5, 0.3, 0.3)))
-    _run_until(sim, 0.4)
+    sim.run_until(0.4)
     p = sim.particles.to_numpy()
     air = p["kind"] == KIND_AIR
     x = p["x"]
@@ -232,7 +228,7 @@ def test_ice_cube_in_warm_air_melts_monotonically():
     d0 = sim.diagnostics()
     melted, t_air = [], []
     for _ in range(5):
-        _run_until(sim, sim.time + 0.03)
+        sim.run_until(sim.time + 0.03)
         d = sim.diagnostics()
         melted.append(d["melted_fraction"])
         t_air.append(d["mean_temperature"]["air"])
@@ -259,9 +255,9 @@ def test_power_emitter_energy_budget_and_schedule():
         "emitters": [gun]})
     sim = Simulation(loaded)
     e0 = sim.diagnostics()["thermal_energy"]
-    _run_until(sim, 0.05)
+    sim.run_until(0.05)
     e1 = sim.diagnostics()["thermal_energy"]
-    _run_until(sim, 0.1)
+    sim.run_until(0.1)
     e2 = sim.diagnostics()["thermal_energy"]
     assert (e1 - e0) == pytest.approx(P * 0.05, rel=1e-3)
     assert abs(e2 - e1) < 1e-4 * abs(e1 - e0)
