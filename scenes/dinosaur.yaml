@@ -10,7 +10,7 @@ description: >
   body: thin parts melt first, the half facing the heater faster than the far half,
   and when the arms are gone it loses its balance (docs/validation.md). The air is
   physical (density, heat capacity, conductivity, with the boundary-layer model of
-  docs/model.md); the one visual setting is heat.melt_speedup: the ice needs 4 x 10^4
+  docs/model.md), and the ice takes in the room's thermal radiation; the one visual setting is heat.melt_speedup: the ice needs 4 x 10^4
   times less energy to warm and melt than real ice, so 4 s of air motion show about
   two days of melting. Spacing 1.3 cm: 5 109 ice particles, the arms four
   and five across.
@@ -27,6 +27,10 @@ heat:
 air:
   enabled: true
   temperature: 10.0
+radiation:
+  # the ice exchanges thermal radiation with the 10 degC room (and the 0 degC supports
+  # it faces): about 45 W/m^2 into ice at 0 degC (docs/model.md, "Thermal radiation")
+  enabled: true
 objects:
   - name: dinosaur
     kind: ice

@@ -10,6 +10,7 @@ only (:mod:`icemelt.rigid.substeps`), not the step.
 """
 import math
 from dataclasses import dataclass
+from typing import Tuple
 
 from icemelt.core.state import KIND_AIR, KIND_WATER
 
@@ -19,7 +20,8 @@ from icemelt.core.state import KIND_AIR, KIND_WATER
 HEAT_DT_COEFF = 0.25
 
 #: What can set a step's dt (:meth:`StepLimits.limited_by`), and the first step's.
-LIMIT_NAMES = ("cfl", "force", "viscous", "heat", "max_dt", "first step")
+#: (New names go at the end: a checkpoint keeps the index.)
+LIMIT_NAMES = ("cfl", "force", "viscous", "heat", "max_dt", "first step", "radiation")
 
 
 @dataclass
@@ -34,32 +36,39 @@ class StepLimits:
     dt: float
     contact: float = math.inf
     max_dt: float = math.inf
+    terms: Tuple[Tuple[str, float], ...] = ()   # (name, s) of the terms' own limits
 
     def limited_by(self) -> str:
-        """Which limit set ``dt``: cfl, force, viscous, heat or max_dt (the first of
-        equal ones in that order)."""
-        for name in ("cfl", "force", "viscous", "heat", "max_dt"):
+        """Which limit set ``dt``: cfl, force, viscous, heat, a term's (by its name)
+        or max_dt (the first of equal ones in that order)."""
+        for name in ("cfl", "force", "viscous", "heat"):
             if getattr(self, name) <= self.dt:
+                return name
+        for name, limit in self.terms:
+            if limit <= self.dt:
                 return name
         return "max_dt"
 
 
 def step_limits(params, materials, scene, alpha_heat: float, a_max: float, v_max: float,
-                rigid=None) -> StepLimits:
+                rigid=None, terms: Tuple[Tuple[str, float], ...] = ()) -> StepLimits:
     """The limits of the module docstring for SPH ``params`` (SPHParams), the
-    ``materials`` table, max |a| (m/s^2) and max |v| (m/s) of the last step and the
-    rigid contact parameters (RigidParams or None). With sph.frozen only the heat
-    limit and heat.max_dt apply."""
+    ``materials`` table, max |a| (m/s^2) and max |v| (m/s) of the last step, the
+    rigid contact parameters (RigidParams or None) and the (name, s) limits of the
+    heat pass's terms other than conduction (``ThermalParams.term_limits``). With
+    sph.frozen only the heat limits and heat.max_dt apply."""
     s = params.spacing
     heat = HEAT_DT_COEFF * s * s / alpha_heat if alpha_heat > 0 else math.inf
+    own = min((limit for _, limit in terms), default=math.inf)
     if scene.sph.frozen:
         return StepLimits(cfl=math.inf, force=math.inf, viscous=math.inf, heat=heat,
-                          dt=min(scene.heat.max_dt, heat), max_dt=scene.heat.max_dt)
+                          dt=min(scene.heat.max_dt, heat, own), max_dt=scene.heat.max_dt,
+                          terms=tuple(terms))
     nu = max(materials.viscosity[k] / materials.rest_density[k] for k in (KIND_WATER, KIND_AIR))
     cfl = scene.time.cfl * s / (params.sound_speed + v_max)
     force = 0.25 * math.sqrt(s / a_max) if a_max > 0 else math.inf
     viscous = 0.125 * s * s / nu if nu > 0 else math.inf
     contact = rigid.dt_limit if rigid is not None else math.inf
     return StepLimits(cfl=cfl, force=force, viscous=viscous, heat=heat, contact=contact,
-                      dt=min(scene.time.max_dt, cfl, force, viscous, heat),
-                      max_dt=scene.time.max_dt)
+                      dt=min(scene.time.max_dt, cfl, force, viscous, heat, own),
+                      max_dt=scene.time.max_dt, terms=tuple(terms))

@@ -17,7 +17,7 @@ from icemelt.scene.schema_base import (MAX_ACCEL, MAX_COORD, MAX_DURATION, MAX_S
                                        Positive, Size, Strict, Vec3, _finite3,
                                        bounded3)
 from icemelt.scene.surface_schema import Surface
-from icemelt.scene.thermal_schema import Air, Emitter, Heat
+from icemelt.scene.thermal_schema import Air, Emitter, Heat, Radiation
 
 
 #: Longest scene or object name (characters).
@@ -274,6 +274,8 @@ class Scene(Strict):
     water_blocks: List[WaterBlock] = Field(default_factory=list, description="boxes of water")
     heat: Heat = Field(default_factory=Heat, description="conduction and melting")
     air: Air = Field(default_factory=Air, description="the particle air model")
+    radiation: Radiation = Field(default_factory=Radiation,
+                                 description="thermal radiation of surfaces (off by default)")
     emitters: List[Emitter] = Field(default_factory=list, description="heat sources")
     rigid: Rigid = Field(default_factory=Rigid, description="rigid-body ice (contacts, friction, splitting); off by default")
     output: Output = Field(default_factory=Output, description="output settings")

@@ -64,6 +64,32 @@ class Air(Strict):
         "'resolved' conducts with the air's conductivity alone")
 
 
+Emissivity = Annotated[StrictFloat, Field(ge=0.0, le=1.0)]
+
+
+class Emissivities(Strict):
+    """Emissivity of each kind's surface (-); Incropera & DeWitt, Table A.11."""
+
+    ice: Emissivity = Field(0.97, description="ice (-)")
+    water: Emissivity = Field(0.96, description="water (-)")
+    solid: Emissivity = Field(0.9, description="solid objects, for example stone or "
+                              "painted metal (-); the domain walls are the room")
+
+
+class Radiation(Strict):
+    """Thermal radiation between the surfaces of ice, water and solid objects and the
+    room (icemelt.thermal.radiation; docs/model.md, 'Thermal radiation')."""
+
+    enabled: bool = Field(False, description="exchange radiation with the room, an "
+                          "enclosure at ambient_temperature, and with solid objects held at "
+                          "a set temperature")
+    ambient_temperature: Optional[Temperature] = Field(
+        None, description="temperature of the room's surfaces (degC); default: the air's "
+        "(air.temperature)")
+    emissivity: Emissivities = Field(default_factory=Emissivities,
+                                     description="emissivity per kind (-)")
+
+
 class EmitterBox(Strict):
     type: Literal["box"] = Field(description="an axis-aligned box")
     lo: Vec3 = Field(description="lower corner (m); components at most 1e7 in magnitude")

@@ -42,6 +42,7 @@ from icemelt.sph.wcsph import SPHParams
 from icemelt.core.state import (FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR,
                            KIND_BY_NAME, KIND_ICE, KIND_NAMES, KIND_SOLID, KIND_WATER,
                            ParticleArrays)
+from icemelt.core.terms import TermContext
 from icemelt.thermal.heat import ThermalParams
 from icemelt.core.timestep import step_limits
 
@@ -225,6 +226,9 @@ class ModelBuilder:
             enabled=bool(scene.heat.enabled), phase=PhaseModel.of_scene(scene),
             air_theta=float(scene.air.theta), rigid_ice=rigid_on(scene),
             interface=interface, spacing=s, air_alpha=air_diffusivity(scene))
+        if thermal.enabled:
+            thermal = thermal.with_terms(TermContext(scene=scene, h=h, meshes=tuple(self.meshes),
+                                                     materials=mats, rigid=rigid_on(scene)))
         gather_static = thermal.enabled or rigid_on(scene)   # lists for objects too
         params = SPHParams(
             spacing=s, h=h, kappa=1.0 / (s ** 3 * lattice_kernel_sum(s, h)), sound_speed=c0,
@@ -254,7 +258,7 @@ class ModelBuilder:
         limits = step_limits(params, mats, scene, alpha_heat,
                              a_max=float(np.linalg.norm(scene.gravity)),
                              v_max=float(np.max(np.linalg.norm(built.particles.v, axis=1))),
-                             rigid=rigid)
+                             rigid=rigid, terms=thermal.term_limits())
         return Model(built=built, params=params, materials=mats, thermal=thermal,
                      wall_layers=wall_layers, dt0=limits.dt, alpha_heat=alpha_heat,
                      memory_bytes=memory_estimate_bytes(built.n, cells, *lists),

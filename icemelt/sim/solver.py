@@ -111,6 +111,7 @@ class Simulation:
         self.guard = StepGuard()
         self.timers = T = StageTimers(sync=ti.sync if profile else None)
         self.heat = self.emitters = self.rigid = None
+        self._term_limits = model.thermal.term_limits()
         if model.thermal.enabled:
             self.heat = HeatSolver(self.particles, self.grid, self.params.h, model.thermal,
                                    self.materials, self.guard)
@@ -195,7 +196,7 @@ class Simulation:
             self.refresh_due = True
         self.limits = step_limits(self.params, self.model.materials, self.scene,
                                   self.model.alpha_heat, report.a_max, report.v_max,
-                                  rigid=self.model.rigid)
+                                  rigid=self.model.rigid, terms=self._term_limits)
         self.dt = self.limits.dt
         self.dt_why = self.limits.limited_by()
         self.guard.check_dt(self.dt, self.scene.time.min_dt, report.a_max, self.frame, self.steps)

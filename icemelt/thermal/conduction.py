@@ -14,7 +14,14 @@ bit for bit the heat its neighbour loses: total energy changes only by the round
 each particle's sum. The harmonic mean is the series conductance of two half-spacings
 of different materials, and it is zero when either side is insulated (k = 0).
 """
+import math
+
 import taichi as ti
+
+from icemelt.core.state import KIND_AIR
+from icemelt.core.terms import Term
+from icemelt.core.timestep import HEAT_DT_COEFF
+from icemelt.sph.kernels import cubic_grad, lap_factor
 
 
 @ti.func
@@ -30,3 +37,75 @@ def harmonic_mean(k_i, k_j):
 def pair_heat_flow(vol_i, vol_j, k_ij, T_i, T_j, lap_f):
     """Heat flowing into i from j (W): V_i V_j k_ij (T_i - T_j) F_ij."""
     return (vol_i * vol_j) * k_ij * (T_i - T_j) * lap_f
+
+
+@ti.data_oriented
+class Conduction(Term):
+    """Eq. (1) in the pair form of the module docstring, with the penetration model
+    of air against other kinds (:mod:`icemelt.thermal.heat`, ``air.interface``): a term
+    of the heat pass (:mod:`icemelt.core.terms`). Always on when heat is; its
+    time-step limit is the heat-diffusion one of :mod:`icemelt.core.timestep`."""
+
+    name = "conduction"
+    stage = "heat"
+    citation = "Domaradzki et al. 2014, eq. (1); Cleary & Monaghan 1999; Higbie 1935"
+    docs = "docs/model.md#heat-conduction-eq-1-cleary--monaghan-1999"
+    fields = {"q": ti.f32, "k": ti.f32, "e": ti.f32, "touch": ti.i32}
+
+    @classmethod
+    def params_of(cls, scene, ctx):
+        return ctx.stage_params   # the heat pass's own ThermalParams
+
+    def __init__(self, heat, params):
+        self.P = heat.P
+        self.mat = heat.mat
+        self.params = params
+        self.h = heat.h
+        alpha = max(float(params.air_alpha), 1e-30)
+        self._half_s = 0.5 * float(params.spacing)
+        self._sqrt_pi_alpha = math.sqrt(math.pi * alpha)
+        self._cap_dt = HEAT_DT_COEFF * float(params.spacing) ** 2 / (2.0 * alpha)  # E dt <= this
+
+    @ti.func
+    def enhancement(self, tc, dt):
+        """E of :mod:`icemelt.thermal.heat` for an air particle in contact for tc (s)
+        over a step dt (s): conductivity factor of its pairs with other kinds (-)."""
+        inv_delta = 2.0 * (ti.sqrt(tc + dt) - ti.sqrt(tc)) / (dt * self._sqrt_pi_alpha)
+        return ti.min(ti.max(1.0, self._half_s * inv_delta), ti.max(self._cap_dt / dt, 1.0))
+
+    @ti.func
+    def start(self, i, acc: ti.template()):
+        acc.k = self.P.k_cond[i]
+        acc.e = 1.0
+        if ti.static(self.params.interface):
+            if acc.kind == KIND_AIR:
+                acc.e = self.enhancement(self.P.state.tc[i], acc.dt)
+
+    @ti.func
+    def pair(self, i, j, r_vec, r2, acc: ti.template()):
+        if r2 > 0.0:
+            k_i = acc.k
+            k_j = self.P.k_cond[j]
+            if ti.static(self.params.interface):
+                kind_j = self.P.model.kind[j]
+                if acc.kind == KIND_AIR and kind_j != KIND_AIR:
+                    k_i *= acc.e
+                    acc.touch = 1
+                elif kind_j == KIND_AIR and acc.kind != KIND_AIR:
+                    k_j *= self.enhancement(self.P.state.tc[j], acc.dt)
+            k_ij = harmonic_mean(k_i, k_j)
+            if k_ij > 0.0:
+                grad = cubic_grad(r_vec, ti.sqrt(r2), ti.static(self.h))
+                acc.q += pair_heat_flow(acc.vol, self.P.vol[j], k_ij, acc.T, self.P.state.T[j],
+                                        lap_factor(r_vec, r2, grad, ti.static(self.h)))
+
+    @ti.func
+    def finish(self, i, acc: ti.template()):
+        if ti.static(self.params.interface):
+            self.P.contact[i] = acc.touch
+        return acc.q
+
+    @ti.func
+    def idle(self, i):
+        if ti.static(self.params.interface):
+            self.P.contact[i] = 0

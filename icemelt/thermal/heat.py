@@ -29,20 +29,24 @@ c (J/(kg K)), rest density of the momentum equation (kg/m^3, used for particle
 volumes) and the thermal-mass factor (thermal mass / mass: 1, except for air whose
 particles are heavier in the momentum equation only).
 """
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any, Tuple
 
 import taichi as ti
 
-from icemelt.sph.kernels import cubic_grad, lap_factor
-from icemelt.core.state import FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR, KIND_ICE, KIND_WATER
-from icemelt.sph.air import air_rest_density
-from icemelt.thermal.conduction import harmonic_mean, pair_heat_flow
 from icemelt.core.phase import PhaseModel
-from icemelt.core.timestep import HEAT_DT_COEFF
+from icemelt.core.state import FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR, KIND_ICE, KIND_WATER
+from icemelt.core.terms import TermContext, accumulator, term_params
+from icemelt.sph.air import air_rest_density
+from icemelt.thermal.conduction import Conduction
+from icemelt.thermal.radiation import Radiation
 
-HeatAcc = ti.types.struct(q=ti.f32, T=ti.f32, k=ti.f32, vol=ti.f32, kind=ti.i32, e=ti.f32,
-                          dt=ti.f32, touch=ti.i32)
+#: The heat pass's terms, in the order their powers add (:mod:`icemelt.core.terms`):
+#: adding a term to the pass is one line here.
+HEAT_TERMS = (Conduction, Radiation)
+
+#: The heat pass's own per-particle fields; every term adds its own.
+HEAT_FIELDS = {"T": ti.f32, "vol": ti.f32, "kind": ti.i32, "dt": ti.f32}
 
 
 @dataclass(frozen=True)
@@ -56,12 +60,32 @@ class ThermalParams:
     interface: bool = False   # the penetration model of air against other kinds
     spacing: float = 0.0      # particle spacing s (m), for the interface model
     air_alpha: float = 0.0    # the air's physical diffusivity k / (rho c) (m^2/s)
+    terms: Tuple[Tuple[str, Any], ...] = ()   # (name, params) of the enabled HEAT_TERMS
+
+    def with_terms(self, ctx: TermContext) -> "ThermalParams":
+        """These parameters with the enabled terms' (:func:`term_params`)."""
+        ctx = replace(ctx, stage_params=self)
+        return replace(self, terms=term_params(HEAT_TERMS, ctx.scene, ctx))
+
+    def term(self, name: str):
+        """The params of the enabled term ``name``, or None."""
+        return dict(self.terms).get(name)
+
+    def term_limits(self) -> Tuple[Tuple[str, float], ...]:
+        """(name, s) of the time-step limits of the enabled terms other than conduction
+        (whose limit is the heat-diffusion one of :mod:`icemelt.core.timestep`); each
+        term's params carry it as ``dt_max``."""
+        if not self.enabled:
+            return ()
+        return tuple((name, float(p.dt_max)) for name, p in self.terms if name != "conduction")
 
 
 @ti.data_oriented
 class HeatSolver:
     """Conduction and phase change over :class:`~icemelt.core.state.Particles`; uses the
-    neighbour lists gathered by the density pass of the same step."""
+    neighbour lists gathered by the density pass of the same step. ``terms`` are the
+    enabled terms of the pass (HEAT_TERMS), each by name as an attribute too
+    (``heat.radiation``)."""
 
     def __init__(self, particles, grid, h: float, params: ThermalParams, materials, guard):
         self.P = particles
@@ -70,42 +94,19 @@ class HeatSolver:
         self.params = params
         self.mat = materials
         self.guard = guard   # particles with a NaN/inf enthalpy go into guard.stats
-        alpha = max(float(params.air_alpha), 1e-30)
-        self._half_s = 0.5 * float(params.spacing)
-        self._sqrt_pi_alpha = math.sqrt(math.pi * alpha)
-        self._cap_dt = HEAT_DT_COEFF * float(params.spacing) ** 2 / (2.0 * alpha)  # E dt <= this
-        self._make_tasks()
-
-    def _make_tasks(self):
-        h = self.h
-        P = self.P
+        terms = params.terms or (("conduction", params),)
+        by_name = {cls.name: cls for cls in HEAT_TERMS}
+        self.terms = [by_name[name](self, p) for name, p in terms]
+        for term in self.terms:
+            setattr(self, term.name, term)
+        self.Acc = accumulator(HEAT_FIELDS, self.terms)
 
         @ti.func
-        def conduction_task(i, j, r_vec, r2, acc: ti.template()):
-            if r2 > 0.0:
-                k_i = acc.k
-                k_j = P.k_cond[j]
-                if ti.static(self.params.interface):
-                    kind_j = P.model.kind[j]
-                    if acc.kind == KIND_AIR and kind_j != KIND_AIR:
-                        k_i *= acc.e
-                        acc.touch = 1
-                    elif kind_j == KIND_AIR and acc.kind != KIND_AIR:
-                        k_j *= self.enhancement(P.state.tc[j], acc.dt)
-                k_ij = harmonic_mean(k_i, k_j)
-                if k_ij > 0.0:
-                    grad = cubic_grad(r_vec, ti.sqrt(r2), h)
-                    acc.q += pair_heat_flow(acc.vol, P.vol[j], k_ij, acc.T, P.state.T[j],
-                                            lap_factor(r_vec, r2, grad, h))
+        def pair_task(i, j, r_vec, r2, acc: ti.template()):
+            for term in ti.static(self.terms):
+                term.pair(i, j, r_vec, r2, acc)
 
-        self._conduction_task = conduction_task
-
-    @ti.func
-    def enhancement(self, tc, dt):
-        """E of the module docstring for an air particle in contact for tc (s) over a
-        step dt (s): conductivity factor of its pairs with other kinds (-)."""
-        inv_delta = 2.0 * (ti.sqrt(tc + dt) - ti.sqrt(tc)) / (dt * self._sqrt_pi_alpha)
-        return ti.min(ti.max(1.0, self._half_s * inv_delta), ti.max(self._cap_dt / dt, 1.0))
+        self._pair_task = pair_task
 
     @ti.func
     def volume(self, i):
@@ -130,26 +131,27 @@ class HeatSolver:
 
     @ti.kernel
     def conduct(self, n: ti.i32, dt: ti.f32):
-        """h += dt P_i / (thermal mass) for every particle that has a neighbour list
-        and neither a fixed temperature nor insulation; marks the air in contact with
-        other kinds (``contact``) for the interface model."""
+        """h += dt P_i / (thermal mass), P_i the sum of the terms' powers, for every
+        particle that has a neighbour list and neither a fixed temperature nor
+        insulation (the others are ``idle`` for every term)."""
+        for term in ti.static(self.terms):
+            term.reset()
         for i in range(n):
             flags = self.P.model.flags[i]
-            touch = 0
             if self.P.model.obj[i] >= 0 and flags & (FLAG_FIXED_T | FLAG_INSULATED) == 0:
                 kind = self.P.model.kind[i]
-                e = 1.0
-                if ti.static(self.params.interface):
-                    if kind == KIND_AIR:
-                        e = self.enhancement(self.P.state.tc[i], dt)
-                acc = HeatAcc(q=0.0, T=self.P.state.T[i], k=self.P.k_cond[i], vol=self.P.vol[i],
-                              kind=kind, e=e, dt=dt, touch=0)
-                self.grid.for_each_neighbor(i, self.P.state.x, self._conduction_task, acc)
+                acc = self.Acc(T=self.P.state.T[i], vol=self.P.vol[i], kind=kind, dt=dt)
+                for term in ti.static(self.terms):
+                    term.start(i, acc)
+                self.grid.for_each_neighbor(i, self.P.state.x, self._pair_task, acc)
+                q = 0.0
+                for term in ti.static(self.terms):
+                    q += term.finish(i, acc)
                 m_th = self.P.model.m[i] * self.mat.thermal_mass_factor[kind]
-                self.P.state.h[i] += dt * acc.q / m_th
-                touch = acc.touch
-            if ti.static(self.params.interface):
-                self.P.contact[i] = touch
+                self.P.state.h[i] += dt * q / m_th
+            else:
+                for term in ti.static(self.terms):
+                    term.idle(i)
 
     @ti.kernel
     def change_phase(self, n: ti.i32, dt: ti.f32):
