@@ -57,14 +57,19 @@ def _pixels(text: str) -> int:
     return n
 
 
-def _export(text: str) -> List[str]:
+def _format_list(text: str, choices) -> List[str]:
+    """Comma-separated names out of ``choices``, each once, in the order given."""
     names = [w.strip().lower() for w in text.split(",") if w.strip()]
-    bad = [w for w in names if w not in EXPORT_FORMATS]
+    bad = [w for w in names if w not in choices]
     if bad or not names:
         raise argparse.ArgumentTypeError(
-            f"unknown format {bad[0]!r} (choose from {', '.join(EXPORT_FORMATS)})" if bad
-            else f"give a comma-separated list of {', '.join(EXPORT_FORMATS)}")
+            f"unknown format {bad[0]!r} (choose from {', '.join(choices)})" if bad
+            else f"give a comma-separated list of {', '.join(choices)}")
     return list(dict.fromkeys(names))
+
+
+def _export(text: str) -> List[str]:
+    return _format_list(text, EXPORT_FORMATS)
 
 
 def _frame_list(text: str) -> List[int]:
@@ -90,12 +95,7 @@ def _float(text: str) -> float:
 
 
 def _interop(text: str) -> List[str]:
-    names = [w.strip().lower() for w in text.split(",") if w.strip()]
-    bad = [w for w in names if w not in INTEROP_EXPORTS]
-    if bad or not names:
-        raise argparse.ArgumentTypeError(
-            f"unknown format {(bad or [text])[0]!r} (choose from {', '.join(INTEROP_EXPORTS)})")
-    return list(dict.fromkeys(names))
+    return _format_list(text, INTEROP_EXPORTS)
 
 
 def build_parser() -> argparse.ArgumentParser:

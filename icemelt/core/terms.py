@@ -3,16 +3,17 @@
 A term is one physical contribution to one pass of the step, in one file: its scene
 keys turned into frozen parameters (``Params.of_scene``), its per-particle and pair
 ``ti.func``s, its time-step limit, its citation and the docs section that explains it.
-A pass (for example the heat pass, :class:`icemelt.thermal.heat.HeatSolver`) holds the
-list of its enabled terms and, at compile time, calls every term at each of its three
-points:
+A pass (the heat pass, :class:`icemelt.thermal.heat.HeatSolver`, and the force pass of
+:class:`icemelt.sph.wcsph.WCSPH`) holds the list of its enabled terms and, at compile
+time, calls every term at each point of its neighbour walk:
 
 ``start(i, acc)``
     once per particle before its neighbour walk;
 ``pair(i, j, r_vec, r2, acc)``
     once per neighbour j of the walk (r_vec = x_i - x_j, r2 = |r_vec|^2);
 ``finish(i, acc)``
-    once per particle after the walk; returns the term's contribution (W for heat);
+    once per particle after the walk; returns the term's contribution (W for heat, an
+    acceleration in m/s^2 for forces);
 ``idle(i)``
     instead of the three above, for a particle the pass does not walk;
 ``reset()``
@@ -26,9 +27,10 @@ nothing and change no number of the others.
 The model builder asks each candidate of a pass for its parameters
 (``params_of(scene, ctx)``: frozen constants, or None when the scene leaves the term
 off) and keeps them in the pass's parameters; the pass builds each enabled term from
-them (``cls(pass_, params)``). Adding a term is one new file with a :class:`Term`
+them (``cls(pass_, params)``). The force terms read the SPH parameters the builder
+fixed (``ctx.stage_params``), so the force pass asks them itself. Adding a term is one new file with a :class:`Term`
 subclass and one line in the pass's list of candidates
-(``icemelt.thermal.heat.HEAT_TERMS``); the radiation term
+(``icemelt.thermal.heat.HEAT_TERMS``, ``icemelt.sph.wcsph.FORCE_TERMS``); the radiation term
 (:mod:`icemelt.thermal.radiation`) is the worked example.
 """
 import math
@@ -59,7 +61,7 @@ class Term:
 
     #: short name: the scene section, log and time-step limit name
     name: ClassVar[str] = ""
-    #: the pass it belongs to: "heat" (others keep their terms in their own files)
+    #: the pass it belongs to: "heat" or "forces"
     stage: ClassVar[str] = ""
     #: paper and equation the term implements
     citation: ClassVar[str] = ""

@@ -41,6 +41,11 @@ WRITERS = {"npz": write_npz, "ply": write_ply}
 _FRAME_FILE = re.compile(r"^(\d{5,})\.(npz|ply)$")
 
 
+
+def _child(name: str) -> property:
+    """A read-only path ``root / name`` of the run folder."""
+    return property(lambda self: self.root / name, doc=f"RUN/{name}")
+
 class RunDirError(ValueError):
     """The run folder cannot be used (message is one line)."""
 
@@ -94,21 +99,10 @@ class RunDir:
                 found.append(f"{n_frames} particle file{'s' if n_frames != 1 else ''}")
         return found
 
-    @property
-    def checkpoint(self) -> Path:
-        return self.root / CHECKPOINT_FILE
-
-    @property
-    def scene_yaml(self) -> Path:
-        return self.root / SCENE_FILE
-
-    @property
-    def log_jsonl(self) -> Path:
-        return self.root / LOG_FILE
-
-    @property
-    def particles(self) -> Path:
-        return self.root / PARTICLES_DIR
+    checkpoint = _child(CHECKPOINT_FILE)
+    scene_yaml = _child(SCENE_FILE)
+    log_jsonl = _child(LOG_FILE)
+    particles = _child(PARTICLES_DIR)
 
     def particle_file(self, frame: int, fmt: str) -> Path:
         return self.particles / f"{int(frame):05d}.{fmt}"

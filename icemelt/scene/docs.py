@@ -21,6 +21,7 @@ from pydantic_core import PydanticUndefined
 
 from icemelt.scene.errors import _is_model, _is_union, _unwrap
 from icemelt.scene.schema import Scene
+from icemelt.scene.schema_base import yaml_scalar
 
 #: A small scene that loads as is (no mesh file needed); shown in the reference.
 EXAMPLE = """\
@@ -172,12 +173,9 @@ def _type_text(tp: Any, metadata: Sequence[Any] = ()) -> str:
 
 def _value(v: Any) -> str:
     """A default value written as it would be in YAML."""
-    if v is None:
-        return "null"
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
+    scalar = yaml_scalar(v)
+    if scalar is not None:
+        return scalar
     if isinstance(v, str):
         return json.dumps(v)
     if isinstance(v, (list, tuple)):

@@ -12,6 +12,7 @@ from typing import Any, Iterable, List, Optional, Tuple
 from pydantic import BaseModel, ValidationError
 
 from icemelt.scene.schema import Scene
+from icemelt.scene.schema_base import yaml_scalar
 
 
 class SceneError(Exception):
@@ -135,12 +136,9 @@ def format_loc(loc: Iterable[Any]) -> str:
 
 def _show(value: Any) -> str:
     """A short YAML-like rendering of a user's value for an error message."""
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        return repr(value)
+    scalar = yaml_scalar(value)
+    if scalar is not None:
+        return scalar
     if isinstance(value, str):
         return repr(value if len(value) <= 40 else value[:37] + "...")
     if isinstance(value, (list, tuple)):

@@ -13,7 +13,7 @@ from pydantic import Field, StrictFloat, StrictInt, field_validator, model_valid
 
 from icemelt.scene.render_schema import Render
 from icemelt.scene.rigid_schema import Rigid
-from icemelt.scene.schema_base import (MAX_ACCEL, MAX_COORD, MAX_DURATION, MAX_SIZE, MAX_SPEED,
+from icemelt.scene.schema_base import (ordered_box, MAX_ACCEL, MAX_COORD, MAX_DURATION, MAX_SIZE, MAX_SPEED,
                                        Positive, Size, Strict, Vec3, _finite3,
                                        bounded3)
 from icemelt.scene.surface_schema import Surface
@@ -38,9 +38,7 @@ class Domain(Strict):
 
     @model_validator(mode="after")
     def _ordered(self):
-        if any(h <= l for l, h in zip(self.lo, self.hi)):
-            raise ValueError("domain.hi must exceed domain.lo on every axis")
-        return self
+        return ordered_box(self, "domain.hi must exceed domain.lo on every axis")
 
 
 class Time(Strict):
@@ -231,9 +229,7 @@ class WaterBlock(Strict):
 
     @model_validator(mode="after")
     def _ordered(self):
-        if any(h <= l for l, h in zip(self.lo, self.hi)):
-            raise ValueError("hi must exceed lo on every axis")
-        return self
+        return ordered_box(self, "hi must exceed lo on every axis")
 
 
 def _label(v: Optional[str], what: str) -> Optional[str]:

@@ -54,3 +54,22 @@ def bounded3(limit: float):
         return v
 
     return check
+
+
+def yaml_scalar(value):
+    """``value`` written as a YAML scalar (null, true/false, a number), or None for any
+    other type."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    return None
+
+
+def ordered_box(box, message: str):
+    """``box`` (with lo, hi) when hi exceeds lo on every axis; else ValueError(message)."""
+    if any(h <= l for l, h in zip(box.lo, box.hi)):
+        raise ValueError(message)
+    return box

@@ -5,7 +5,7 @@ from typing import Annotated, List, Literal, Optional, Tuple, Union
 
 from pydantic import Field, StrictFloat, field_validator, model_validator
 
-from icemelt.scene.schema_base import (MAX_COORD, MAX_DURATION, MAX_SPEED, Positive, Size, Strict, Vec3,
+from icemelt.scene.schema_base import (ordered_box, MAX_COORD, MAX_DURATION, MAX_SPEED, Positive, Size, Strict, Vec3,
                                        bounded3)
 
 Temperature = Annotated[StrictFloat, Field(ge=-273.15, le=5000, allow_inf_nan=False)]
@@ -99,9 +99,7 @@ class EmitterBox(Strict):
 
     @model_validator(mode="after")
     def _ordered(self):
-        if any(h <= l for l, h in zip(self.lo, self.hi)):
-            raise ValueError("hi must exceed lo on every axis")
-        return self
+        return ordered_box(self, "hi must exceed lo on every axis")
 
     @property
     def volume(self) -> float:

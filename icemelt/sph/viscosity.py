@@ -14,6 +14,9 @@ added to each fluid's physical viscosity, see :func:`effective_viscosity`.
 """
 import taichi as ti
 
+from icemelt.core.state import KIND_ICE, KIND_SOLID
+from icemelt.core.terms import Term
+
 
 def effective_viscosity(mu: float, rho0: float, alpha: float, c0: float, spacing: float) -> float:
     """Dynamic viscosity (Pa s) with Monaghan's artificial term folded in."""
@@ -25,3 +28,46 @@ def pair_mean_viscous_force(mu_i, mu_j, vol_i, vol_j, v_ij, r_vec, r2, grad, h: 
     """Force on i from j (N), eq. (3) with the pair mean of the viscosities."""
     return (5.0 * (mu_i + mu_j) * vol_i * vol_j * v_ij.dot(r_vec)
             / (r2 + ti.static(0.01 * h * h))) * grad
+
+
+@ti.data_oriented
+class Viscosity(Term):
+    """Eq. (3) as :func:`pair_mean_viscous_force`, a term of the force pass. Against
+    boundaries (solids, ice) the pair is no-slip with the fluid's own viscosity at the
+    boundary's velocity: zero for solids and static ice, the stored rigid velocity for
+    rigid ice (docs/model.md, "Boundaries")."""
+
+    name = "viscosity"
+    stage = "forces"
+    citation = "Domaradzki et al. 2014, eq. (3); Monaghan 2005"
+    docs = "docs/model.md#viscosity-eq-3"
+
+    @classmethod
+    def params_of(cls, scene, ctx):
+        return True
+
+    def __init__(self, sph, params):
+        self.P = sph.P
+        self.mat = sph.mat
+        self.h = sph.params.h
+        self.rigid = sph.params.rigid
+
+    @ti.func
+    def pair(self, i, j, r_vec, r2, acc: ti.template()):
+        kind_j = acc.kind_j
+        mu_j = self.mat.mu[kind_j]
+        v_j = self.P.state.v[j]
+        if kind_j == KIND_SOLID or kind_j == KIND_ICE:
+            mu_j = acc.mu        # no-slip wall: the fluid's own viscosity
+            if ti.static(not self.rigid) or kind_j == KIND_SOLID:
+                v_j = ti.Vector([0.0, 0.0, 0.0])
+        acc.f += pair_mean_viscous_force(acc.mu, mu_j, acc.vol, acc.vol_j, acc.v - v_j,
+                                         r_vec, r2, acc.grad, ti.static(self.h))
+
+    @ti.func
+    def ice_pair(self, i, j, r_vec, r2, acc: ti.template()):
+        # the fluid -> ice half: the fluid's viscosity on both sides, as the fluid sees it
+        mu_j = self.mat.mu[acc.kind_j]
+        acc.f += pair_mean_viscous_force(mu_j, mu_j, acc.vol, acc.vol_j,
+                                         acc.v - self.P.state.v[j], r_vec, r2, acc.grad,
+                                         ti.static(self.h))

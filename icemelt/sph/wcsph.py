@@ -16,39 +16,12 @@ conservative: a hydrostatic tank gained kinetic energy; one-sided p_i alone is s
 but doubles the pressure of the first layer.) The kernels are normalised on the particle lattice (factor kappa), so a
 block of particles on the lattice has exactly its rest density.
 
-Pressure force. Eq. (2) of the paper (after Mueller et al. 2003) is
-f_i = -sum_j (p_i + p_j)/2 (m_j/rho_j) grad W_ij. In the bulk sum_j V_j grad W_ij
-vanishes and sum_j V_j p_j grad W_ij is the SPH estimate of grad p, so the printed
-form yields grad p / 2: a hydrostatic column then settles at twice rho g H. We use
-the pair sum without the 1/2, f_i = -sum_j V_i V_j (p_i + p_j) grad W_ij, which is
-the consistent estimate and stays antisymmetric in i, j (momentum conserving).
-
-Air's pressure is its deviation from the hydrostatic pressure of reference air
-(``air_reference_density`` rho_ref, the rest density at the fill temperature
-``air.temperature``): with p = p_h + p', dp_h/dz = -rho_ref g, the air's momentum
-equation rho a = -grad p + rho g is exactly rho a = -grad p' + (rho - rho_ref) g (with
-eq. 6 on, g is the reference air's whole body force, its lift included). The
-pair term carries p' = c0^2 (rho - rho0(T)) (eq. 5), clipped where the absolute
-pressure p_h + p' would fall below zero (eq. 4; p_h is zero at the top of the domain),
-and the weight of the reference air, -rho_ref g / rho per unit mass, is carried
-analytically.
-Air at the reference temperature then starts in balance at its rest density, and the
-pressure the lattice of air sits under is p', not the room's hydrostatic pressure: the
-pair term's part -2 p_i V_i sum_j V_j grad W_ij, which pushes a displaced particle
-back toward its lattice site with a stiffness ~ p_i, held buoyant air still when p_i
-was rho g z (10-300 times the buoyant stresses; docs/validation.md). The same body
-force enters the boundary pressure below. (The split is the one of Boussinesq SPH,
-e.g. Szewc, Pozorski & Taniere 2011, without the Boussinesq approximation: density
-and rest density still follow eq. 5.)
-
-Heavy air (``air.mass_scale``, the paper's heavier air particles): air's pressure and
-artificial viscosity are mass_scale times their physical values, which is what keeps
-air from being crushed under water. Water and ice must not feel that: the pair forces
-of air particles on water and on ice are multiplied by ``air_force_scale`` =
-1 / mass_scale, the pressure and drag of air at its physical density, while air feels
-the full pair force, as its own equation is scaled. Counted with the air's physical
-mass (m / mass_scale), momentum is still exchanged pairwise and conserved: the water or
-ice particle gains F / mass_scale, the air particle loses F of its scaled momentum.
+The terms of the force pass live in their own files (:mod:`icemelt.core.terms`):
+the pressure pair force (:mod:`icemelt.sph.pressure`, eq. 2), viscosity
+(:mod:`icemelt.sph.viscosity`, eq. 3), the reference air's weight of the pressure
+split and eq. (6) (:mod:`icemelt.sph.air`, which also explains the split and heavy
+air). This module holds the passes: density and pressure, the boundary pressure, the
+force walk and integration.
 """
 from dataclasses import dataclass
 from typing import Tuple
@@ -56,15 +29,25 @@ from typing import Tuple
 import taichi as ti
 
 from icemelt.core.guard import A2_FLUID, BAD_FLUID, D2_MOVED, D_NEG, D_POS, V2_FLUID
-from icemelt.sph.kernels import cubic, cubic_grad, cubic_masked
-from icemelt.sph.pressure import linear_eos
-from icemelt.sph.viscosity import pair_mean_viscous_force
 from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_SOLID, KIND_WATER
-from icemelt.sph.air import air_rest_density, buoyancy_acceleration
+from icemelt.core.terms import Term, TermContext, accumulator
+from icemelt.sph.air import Buoyancy, ReferenceWeight, air_rest_density, buoyancy_acceleration, reference_lift
+from icemelt.sph.kernels import cubic, cubic_grad, cubic_masked
+from icemelt.sph.pressure import Pressure, linear_eos
+from icemelt.sph.viscosity import Viscosity
 
 WallAcc = ti.types.struct(w=ti.f32, pw=ti.f32, rw=ti.math.vec3, bw=ti.f32)
-ForceAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, p=ti.f32, vol=ti.f32, mu=ti.f32,
-                          s_air=ti.f32)
+
+#: The force pass's terms, in the order they add (:mod:`icemelt.core.terms`): pair terms
+#: (pair / ice_pair) and per-particle accelerations (finish). One line adds a term.
+FORCE_TERMS = (Pressure, Viscosity, ReferenceWeight, Buoyancy)
+
+#: The force pass's own per-particle fields: the particle's force sum, velocity,
+#: pressure, volume, viscosity, heavy-air scale and kind, and what the pass reads of
+#: each neighbour j for its terms (kind, volume, kernel gradient).
+FORCE_FIELDS = {"f": ti.math.vec3, "v": ti.math.vec3, "p": ti.f32, "vol": ti.f32, "mu": ti.f32,
+                "s_air": ti.f32, "kind": ti.i32, "kind_j": ti.i32, "vol_j": ti.f32,
+                "grad": ti.math.vec3}
 
 
 @dataclass(frozen=True)
@@ -135,11 +118,8 @@ class WCSPH:
                    for b in (params.box_lo[1], params.box_hi[1])
                    for c in (params.box_lo[2], params.box_hi[2])]
         self._top = max(sum(x * u for x, u in zip(cn, params.up)) for cn in corners)
-        # eq. (6)'s lift on the reference air (m/s^2), part of its body force; none
-        # without gravity (up is then zero)
-        self._b_ref = 0.0
-        if gnorm > 0 and params.buoyancy_sigma > 0 and params.air_reference_temperature < params.buoyancy_t_max:
-            self._b_ref = params.buoyancy_sigma / (params.buoyancy_t_max - params.air_reference_temperature)
+        # eq. (6)'s lift on the reference air (m/s^2), part of its body force
+        self._b_ref = reference_lift(params)
         # d p_h / d depth = rho_ref |g + b_ref up| (Pa/m); 0 where the lift outweighs g
         self._p_ref_gradient = float(params.air_reference_density) * max(gnorm - self._b_ref, 0.0)
         # with candidate lists (a neighbour skin) the fluid lends its lists to the
@@ -147,6 +127,14 @@ class WCSPH:
         # (:meth:`lends_list`); without, the density pass marks the walls it meets and
         # the pressure pass walks the cells around them
         self._lent_lists = grid.max_candidates > 0
+        ctx = TermContext(scene=None, h=params.h, stage_params=params)
+        self.force_terms = [cls(self, p) for cls in FORCE_TERMS
+                            if (p := cls.params_of(None, ctx)) is not None]
+        for term in self.force_terms:
+            setattr(self, term.name, term)
+        # the terms with a per-particle acceleration (finish)
+        self._accel_terms = [t for t in self.force_terms if type(t).finish is not Term.finish]
+        self.ForceAcc = accumulator(FORCE_FIELDS, self.force_terms)
         self._make_tasks()
 
     def _make_tasks(self):
@@ -162,45 +150,6 @@ class WCSPH:
                 if not self._moves(P.model.kind[j]):   # rare in the bulk: well predicted
                     if r2 < h * h:
                         self.active[j] = 1  # this boundary particle needs a pressure this step
-
-        @ti.func
-        def force_task(i, j, r_vec, r2, acc: ti.template()):
-            if r2 > 0.0:
-                r = ti.sqrt(r2)
-                kind_j = P.model.kind[j]
-                vol_j = P.vol[j]
-                p_j = P.p[j]
-                mu_j = self.mat.mu[kind_j]
-                v_j = P.state.v[j]
-                if kind_j == KIND_SOLID or kind_j == KIND_ICE:
-                    mu_j = acc.mu        # no-slip wall: the fluid's own viscosity
-                    # solids are still; rigid ice is a boundary moving at its stored
-                    # rigid velocity (static ice has v = 0 in that case too)
-                    if ti.static(not self.params.rigid) or kind_j == KIND_SOLID:
-                        v_j = ti.Vector([0.0, 0.0, 0.0])
-                grad = kappa * cubic_grad(r_vec, r, h)
-                if kind_j == KIND_AIR:
-                    grad *= acc.s_air   # heavy air on water (module docstring)
-                # eq. (2) without its 1/2, times V_i for a force (N); see module docstring
-                acc.f += -(acc.p + p_j) * acc.vol * vol_j * grad
-                acc.f += pair_mean_viscous_force(acc.mu, mu_j, acc.vol, vol_j, acc.v - v_j,
-                                                 r_vec, r2, grad, h)
-
-        @ti.func
-        def ice_force_task(i, j, r_vec, r2, acc: ti.template()):
-            # the fluid -> ice half of force_task's boundary pair, with the signs of
-            # r_vec and grad reversed, so the pair forces cancel (momentum conserved)
-            kind_j = P.model.kind[j]
-            if r2 > 0.0 and self._moves(kind_j):
-                r = ti.sqrt(r2)
-                vol_j = P.vol[j]
-                mu_j = self.mat.mu[kind_j]
-                grad = kappa * cubic_grad(r_vec, r, h)
-                if kind_j == KIND_AIR:
-                    grad *= acc.s_air   # heavy air on ice (module docstring)
-                acc.f += -(acc.p + P.p[j]) * acc.vol * vol_j * grad
-                acc.f += pair_mean_viscous_force(mu_j, mu_j, acc.vol, vol_j,
-                                                 acc.v - P.state.v[j], r_vec, r2, grad, h)
 
         @ti.func
         def wall_pressure_task(i, j, r_vec, r2, acc: ti.template()):
@@ -226,6 +175,45 @@ class WCSPH:
 
         self._density_task = density_task
         self._wall_pressure_task = wall_pressure_task
+        self._make_force_tasks()
+
+    def _make_force_tasks(self):
+        """The force pass's pair tasks: the quantities every pair term reads (kind_j,
+        V_j, the kernel gradient with heavy air's scale), then each term's pair; the
+        ice half (rigid ice) walks only the moving fluid, with each term's ice_pair."""
+        kappa = self.params.kappa
+        h = self.params.h
+        P = self.P
+        terms = [t for t in self.force_terms if type(t).pair is not Term.pair]
+        ice_terms = [t for t in self.force_terms if hasattr(t, "ice_pair")]
+
+        @ti.func
+        def force_task(i, j, r_vec, r2, acc: ti.template()):
+            if r2 > 0.0:
+                acc.kind_j = P.model.kind[j]
+                acc.vol_j = P.vol[j]
+                grad = kappa * cubic_grad(r_vec, ti.sqrt(r2), h)
+                if acc.kind_j == KIND_AIR:
+                    grad *= acc.s_air   # heavy air on water (module docstring)
+                acc.grad = grad
+                for term in ti.static(terms):
+                    term.pair(i, j, r_vec, r2, acc)
+
+        @ti.func
+        def ice_force_task(i, j, r_vec, r2, acc: ti.template()):
+            # the fluid -> ice half of force_task's boundary pair, with the signs of
+            # r_vec and grad reversed, so the pair forces cancel (momentum conserved)
+            kind_j = P.model.kind[j]
+            if r2 > 0.0 and self._moves(kind_j):
+                acc.kind_j = kind_j
+                acc.vol_j = P.vol[j]
+                grad = kappa * cubic_grad(r_vec, ti.sqrt(r2), h)
+                if kind_j == KIND_AIR:
+                    grad *= acc.s_air   # heavy air on ice (module docstring)
+                acc.grad = grad
+                for term in ti.static(ice_terms):
+                    term.ice_pair(i, j, r_vec, r2, acc)
+
         self._force_task = force_task
         self._ice_force_task = ice_force_task
 
@@ -332,12 +320,12 @@ class WCSPH:
 
     @ti.kernel
     def forces(self, n: ti.i32):
-        """Acceleration of every fluid particle: pressure, viscosity, gravity. With rigid
-        ice, also of every ice particle in a body: the force of the fluid on it over
-        its mass, plus gravity (the rigid stage sums m a per body)."""
+        """Acceleration of every fluid particle: the force terms' pair sums over its mass,
+        gravity and the per-particle terms' accelerations. With rigid ice, also of every
+        ice particle in a body: the force of the fluid on it over its mass, plus gravity
+        (the rigid stage sums m a per body)."""
         self.guard.reset(A2_FLUID)
         g = ti.Vector(ti.static(self.params.gravity))
-        up = ti.Vector(ti.static(self.params.up))
         for i in range(n):
             kind = self.P.model.kind[i]
             a = ti.Vector([0.0, 0.0, 0.0])
@@ -345,25 +333,18 @@ class WCSPH:
                 s_air = 1.0
                 if kind != KIND_AIR:
                     s_air = ti.static(self.params.air_force_scale)
-                acc = ForceAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=self.P.state.v[i],
-                               p=self.P.p[i], vol=self.P.vol[i], mu=self.mat.mu[kind],
-                               s_air=s_air)
+                acc = self.ForceAcc(v=self.P.state.v[i], p=self.P.p[i], vol=self.P.vol[i],
+                                    mu=self.mat.mu[kind], s_air=s_air, kind=kind)
                 self.grid.for_each_neighbor(i, self.P.state.x, self._force_task, acc)
                 a = acc.f / self.P.model.m[i] + g
-                if kind == KIND_AIR:   # the weight of the reference air is carried (docstring)
-                    f_ref = g + up * ti.static(self._b_ref)
-                    a -= f_ref * (ti.static(self.params.air_reference_density) / self.P.rho[i])
-                if ti.static(self.params.buoyancy_sigma > 0.0):
-                    if kind == KIND_AIR:  # eq. (6), against gravity (none without it)
-                        a += up * buoyancy_acceleration(
-                            self.P.state.T[i], self.params.buoyancy_sigma,
-                            self.params.buoyancy_t_max)
+                for term in ti.static(self._accel_terms):
+                    a += term.finish(i, acc)
                 self.guard.max_bits(A2_FLUID, a.dot(a))
             elif ti.static(self.params.rigid):
                 if kind == KIND_ICE and self.P.model.body[i] >= 0:
-                    acc = ForceAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=self.P.state.v[i],
-                                   p=self.P.p[i], vol=self.P.vol[i], mu=0.0,
-                                   s_air=ti.static(self.params.air_force_scale))
+                    acc = self.ForceAcc(v=self.P.state.v[i], p=self.P.p[i], vol=self.P.vol[i],
+                                        mu=0.0, s_air=ti.static(self.params.air_force_scale),
+                                        kind=kind)
                     self.grid.for_each_neighbor(i, self.P.state.x, self._ice_force_task, acc)
                     a = acc.f / self.P.model.m[i] + g
             self.P.a[i] = a
