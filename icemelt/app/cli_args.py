@@ -33,14 +33,21 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(" ".join(str(message).split()))
 
 
-def _frames(text: str) -> int:
+def _whole(text: str, most: int, unit: str = "") -> int:
+    """A whole number in 1 .. most, or ArgumentTypeError naming ``unit``."""
     try:
         n = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if not 1 <= n <= MAX_FRAMES:
-        raise argparse.ArgumentTypeError(f"must be between 1 and {MAX_FRAMES}, got {n}")
+        raise argparse.ArgumentTypeError(f"must be a whole number{unit and ' of ' + unit}, "
+                                         f"got {text!r}") from None
+    if not 1 <= n <= most:
+        raise argparse.ArgumentTypeError(f"must be between 1 and {most}{unit and ' ' + unit}, "
+                                         f"got {n}")
     return n
+
+
+def _frames(text: str) -> int:
+    return _whole(text, MAX_FRAMES)
 
 
 #: Largest picture side in pixels (as render.resolution allows).
@@ -48,13 +55,7 @@ MAX_PIXELS = 16384
 
 
 def _pixels(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number of pixels, got {text!r}") from None
-    if not 1 <= n <= MAX_PIXELS:
-        raise argparse.ArgumentTypeError(f"must be between 1 and {MAX_PIXELS} pixels, got {n}")
-    return n
+    return _whole(text, MAX_PIXELS, "pixels")
 
 
 def _format_list(text: str, choices) -> List[str]:

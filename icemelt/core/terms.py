@@ -57,7 +57,25 @@ class TermContext:
 
 class Term:
     """Base of the terms of a pass (module docstring). Subclasses are
-    ``@ti.data_oriented`` and override what they need; the defaults do nothing."""
+    ``@ti.data_oriented`` and override what they need; the defaults do nothing. A
+    subclass states what it is in its class line, for example
+    ``class Pressure(Term, name="pressure", stage="forces", always=True, citation=...,
+    docs=...)``; ``always`` makes a term that every scene has (``params_of`` True)."""
+
+    def __init_subclass__(cls, name: str = "", stage: str = "", citation: str = "",
+                          docs: str = "", always: bool = False, **kwargs):
+        super().__init_subclass__(**kwargs)
+        for key, value in (("name", name), ("stage", stage), ("citation", citation),
+                           ("docs", docs)):
+            if value:
+                setattr(cls, key, value)
+        if always:
+            cls.params_of = classmethod(lambda c, scene, ctx: True)
+
+    def __init__(self, pass_, params):
+        """The term of ``pass_`` (its particles ``P``) with frozen ``params``."""
+        self.P = pass_.P
+        self.params = params
 
     #: short name: the scene section, log and time-step limit name
     name: ClassVar[str] = ""

@@ -234,7 +234,7 @@ class FrameRenderer:
         self._oidn = None
         self.last_times: Dict[str, float] = {}
         if mode == "path":
-            from icemelt.render.pathtracer.integrator import PathTracer
+            from icemelt.render.pathtracer.tracer import PathTracer
             from icemelt.render.pathtracer.sky import SkyError
 
             self._surfaces_by_kind = _surfaces_api()

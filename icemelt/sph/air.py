@@ -66,15 +66,13 @@ def reference_lift(params) -> float:
 
 
 @ti.data_oriented
-class ReferenceWeight(Term):
+class ReferenceWeight(Term, name="reference_weight", stage="forces",
+                      citation="pressure split p = p_h + p' (Szewc, Pozorski & Taniere 2011, "
+                               "without Boussinesq)",
+                      docs="docs/model.md#water-and-air-in-one-system"):
     """The weight of the reference air, -(g + b_ref up) rho_ref / rho per unit mass, carried
     analytically on air (the pressure split of :mod:`icemelt.sph.wcsph`): a per-particle
     term of the force pass, on when the scene has air (``air_reference_density`` > 0)."""
-
-    name = "reference_weight"
-    stage = "forces"
-    citation = "pressure split p = p_h + p' (Szewc, Pozorski & Taniere 2011, without Boussinesq)"
-    docs = "docs/model.md#water-and-air-in-one-system"
 
     @classmethod
     def params_of(cls, scene, ctx):
@@ -82,7 +80,7 @@ class ReferenceWeight(Term):
         return True if params.air_reference_density > 0.0 else None
 
     def __init__(self, sph, params):
-        self.P = sph.P
+        super().__init__(sph, params)
         p = sph.params
         self.lift = reference_lift(p)
         self.gravity = p.gravity
@@ -99,21 +97,17 @@ class ReferenceWeight(Term):
 
 
 @ti.data_oriented
-class Buoyancy(Term):
+class Buoyancy(Term, name="buoyancy", stage="forces",
+               citation="Domaradzki et al. 2014, eq. (6)", docs="docs/model.md#air-model-eq-5-and-6"):
     """Eq. (6): sigma / (T_max - T) against gravity on air, a per-particle term of the
     force pass; on when ``air.buoyancy_sigma`` > 0."""
-
-    name = "buoyancy"
-    stage = "forces"
-    citation = "Domaradzki et al. 2014, eq. (6)"
-    docs = "docs/model.md#air-model-eq-5-and-6"
 
     @classmethod
     def params_of(cls, scene, ctx):
         return True if ctx.stage_params.buoyancy_sigma > 0.0 else None
 
     def __init__(self, sph, params):
-        self.P = sph.P
+        super().__init__(sph, params)
         self.up = sph.params.up
         self.sigma = float(sph.params.buoyancy_sigma)
         self.t_max = float(sph.params.buoyancy_t_max)

@@ -28,22 +28,12 @@ def linear_eos(rho, rho0, k, clamp: ti.template()):
 
 
 @ti.data_oriented
-class Pressure(Term):
+class Pressure(Term, name="pressure", stage="forces", always=True,
+               citation="Domaradzki et al. 2014, eq. (2); Mueller et al. 2003",
+               docs="docs/model.md#pressure-eq-2"):
     """The pressure pair force, eq. (2) without its 1/2 (docs/model.md, "Pressure"):
     f_i += -(p_i + p_j) V_i V_j grad W_ij, a term of the force pass
     (:class:`icemelt.sph.wcsph.WCSPH`); antisymmetric in i and j."""
-
-    name = "pressure"
-    stage = "forces"
-    citation = "Domaradzki et al. 2014, eq. (2); Mueller et al. 2003"
-    docs = "docs/model.md#pressure-eq-2"
-
-    @classmethod
-    def params_of(cls, scene, ctx):
-        return True
-
-    def __init__(self, sph, params):
-        self.P = sph.P
 
     @ti.func
     def pair(self, i, j, r_vec, r2, acc: ti.template()):

@@ -31,23 +31,16 @@ def pair_mean_viscous_force(mu_i, mu_j, vol_i, vol_j, v_ij, r_vec, r2, grad, h: 
 
 
 @ti.data_oriented
-class Viscosity(Term):
+class Viscosity(Term, name="viscosity", stage="forces", always=True,
+                citation="Domaradzki et al. 2014, eq. (3); Monaghan 2005",
+                docs="docs/model.md#viscosity-eq-3"):
     """Eq. (3) as :func:`pair_mean_viscous_force`, a term of the force pass. Against
     boundaries (solids, ice) the pair is no-slip with the fluid's own viscosity at the
     boundary's velocity: zero for solids and static ice, the stored rigid velocity for
     rigid ice (docs/model.md, "Boundaries")."""
 
-    name = "viscosity"
-    stage = "forces"
-    citation = "Domaradzki et al. 2014, eq. (3); Monaghan 2005"
-    docs = "docs/model.md#viscosity-eq-3"
-
-    @classmethod
-    def params_of(cls, scene, ctx):
-        return True
-
     def __init__(self, sph, params):
-        self.P = sph.P
+        super().__init__(sph, params)
         self.mat = sph.mat
         self.h = sph.params.h
         self.rigid = sph.params.rigid

@@ -40,16 +40,13 @@ def pair_heat_flow(vol_i, vol_j, k_ij, T_i, T_j, lap_f):
 
 
 @ti.data_oriented
-class Conduction(Term):
+class Conduction(Term, name="conduction", stage="heat",
+                 citation="Domaradzki et al. 2014, eq. (1); Cleary & Monaghan 1999; Higbie 1935",
+                 docs="docs/model.md#heat-conduction-eq-1-cleary--monaghan-1999"):
     """Eq. (1) in the pair form of the module docstring, with the penetration model
     of air against other kinds (:mod:`icemelt.thermal.heat`, ``air.interface``): a term
     of the heat pass (:mod:`icemelt.core.terms`). Always on when heat is; its
     time-step limit is the heat-diffusion one of :mod:`icemelt.core.timestep`."""
-
-    name = "conduction"
-    stage = "heat"
-    citation = "Domaradzki et al. 2014, eq. (1); Cleary & Monaghan 1999; Higbie 1935"
-    docs = "docs/model.md#heat-conduction-eq-1-cleary--monaghan-1999"
     fields = {"q": ti.f32, "k": ti.f32, "e": ti.f32, "touch": ti.i32}
 
     @classmethod
@@ -57,9 +54,8 @@ class Conduction(Term):
         return ctx.stage_params   # the heat pass's own ThermalParams
 
     def __init__(self, heat, params):
-        self.P = heat.P
+        super().__init__(heat, params)
         self.mat = heat.mat
-        self.params = params
         self.h = heat.h
         alpha = max(float(params.air_alpha), 1e-30)
         self._half_s = 0.5 * float(params.spacing)

@@ -124,17 +124,14 @@ def _edge_bit(a: ti.template(), b: ti.template(), neg_a, neg_b):
 
 
 @ti.data_oriented
-class Radiation(Term):
+class Radiation(Term, name="radiation", stage="heat",
+                citation="Stefan-Boltzmann grey-body exchange (Incropera & DeWitt, eq. 1.7, 13.3)",
+                docs="docs/model.md#thermal-radiation"):
     """The term of the module docstring, for :class:`icemelt.thermal.heat.HeatSolver`.
 
     ``area`` holds each particle's surface area of the last step (m^2; 0 inside a body,
     for air and for particles held at a set temperature), ``power`` the radiation the
     particles took in that step (W, the sum of P_i)."""
-
-    name = "radiation"
-    stage = "heat"
-    citation = "Stefan-Boltzmann grey-body exchange (Incropera & DeWitt, eq. 1.7, 13.3)"
-    docs = "docs/model.md#thermal-radiation"
 
     @classmethod
     def params_of(cls, scene, ctx):
@@ -143,9 +140,8 @@ class Radiation(Term):
         return RadiationParams.of_scene(scene, ctx.h, ctx.meshes, ctx.materials, ctx.rigid)
 
     def __init__(self, heat, params: RadiationParams):
+        super().__init__(heat, params)
         particles = heat.P
-        self.P = particles
-        self.params = params
         self.area = ti.field(ti.f32, particles.n)
         self.power = ti.field(ti.f32, ())
         self.eps = ti.field(ti.f32, len(KIND_NAMES))

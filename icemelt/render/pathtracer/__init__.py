@@ -7,7 +7,7 @@ acceleration structure (binned SAH), usable on its own for ray queries.
 """
 from icemelt.render.pathtracer.bvh import BVH, BuildStats
 from icemelt.render.pathtracer.camera import CameraFrame, camera_frame, default_view
-from icemelt.render.pathtracer.integrator import PathTracer
+from icemelt.render.pathtracer.tracer import PathTracer
 from icemelt.render.pathtracer.materials import material_table
 from icemelt.render.pathtracer.sky import SkyError, read_radiance_hdr, read_sky_image, sky_image
 from icemelt.render.pathtracer.tonemap import aces, filmic, srgb_decode, srgb_encode, tone_map, to_srgb8

@@ -41,7 +41,7 @@ from icemelt import runtime
 from icemelt.render.pathtracer.bvh_build import _gather, _prepare, _split_level
 from icemelt.render.pathtracer.bvh_wide import BLOCK_ROWS, NODE_ROWS, WIDTH, collapse, leaf_blocks
 from icemelt.render.pathtracer.traversal import (  # noqa: F401  (re-exported)
-    DEPTH_CAP, INF, LEAF_BITS, STACK_SIZE, _query_brute, _query_bvh, any_hit, closest_hit,
+    DEPTH_CAP, INF, LEAF_BITS, STACK_SIZE, _query as _query_rays, any_hit, closest_hit,
     intersect_triangle)
 
 log = logging.getLogger(__name__)
@@ -318,11 +318,8 @@ class BVH:
         hid, ht, hany = ti.ndarray(ti.i32, m), ti.ndarray(ti.f32, m), ti.ndarray(ti.i32, m)
         huv = ti.ndarray(ti.math.vec2, m)
         t_max = float(min(t_max, INF))
-        if brute:
-            _query_brute(self.tri, self.tri_id, self.n, o, d, t_max, hid, ht, huv, hany)
-        else:
-            _query_bvh(self.wide, self.blocks, self.tri_id, self.n, o, d, t_max, hid, ht, huv,
-                       hany)
+        _query_rays(self.wide, self.blocks, self.tri, self.tri_id, self.n, o, d, t_max, hid, ht,
+                    huv, hany, bool(brute))
         t = ht.to_numpy().astype(np.float64)
         t[t >= INF] = np.inf
         return hid.to_numpy(), t, hany.to_numpy().astype(bool), huv.to_numpy()

@@ -5,6 +5,8 @@ sun, else straight through dielectrics (Fresnel transmission 1 - F per interface
 Beer-Lambert absorption between them) by a chain of closest hits, ended by the
 first opaque one.
 """
+from collections import namedtuple
+
 import taichi as ti
 
 from icemelt.render.pathtracer.traversal import INF, any_hit, closest_hit, closest_hit_pair
@@ -12,48 +14,61 @@ from icemelt.render.pathtracer.materials import MAT_AIR, MAT_GROUND, TYPE_DIELEC
 
 MAX_SHADOW_CROSSINGS = 8
 
+#: The arrays a frame's queries read (Taichi ndarrays, the kernel's arguments): the
+#: 8-wide tree and leaf blocks, the triangles (corner and edges), their corner normals
+#: and materials, the material table and the sky image. Built in the kernel as
+#: ``ti.static(Geometry(...))`` and passed to the funcs as one template argument.
+Geometry = namedtuple("Geometry", "nodes blocks tri tri_nrm tri_mat mats sky")
+#: What a frame's queries read besides the arrays (a kernel argument): the triangle
+#: count, the ground plane (on 1 / off 0, height z), the sky's rotation (rad), the sun
+#: (direction, 1 - cos of its half angle; radiance), the path depth cap, the ray offset
+#: (m) and whether shadow rays pass through dielectrics.
+Frame = ti.types.struct(n_tri=ti.i32, ground_on=ti.i32, ground_z=ti.f32, sky_rot=ti.f32,
+                        sun=ti.math.vec4, sun_radiance=ti.math.vec3, max_depth=ti.i32,
+                        eps=ti.f32, transparent_shadows=ti.i32)
+#: A surface hit: material (-1 on a miss), distance, geometric and shading normal.
+Hit = ti.types.struct(mat=ti.i32, t=ti.f32, ng=ti.math.vec3, ns=ti.math.vec3)
+
 
 @ti.func
-def hit_scene(nodes: ti.template(), blocks: ti.template(), tri: ti.template(),
-              tri_nrm: ti.template(), tri_mat: ti.template(), n_tri: ti.i32, ground_on: ti.i32,
-              ground_z: ti.f32, o, d, t_max: ti.f32, skey: ti.template(), snode: ti.template()):
-    """Closest surface: (material, t, geometric normal, shading normal); material -1 on a
-    miss. skey, snode: the walk stack (``traversal.walk_stack``)."""
-    i, t, u, v = closest_hit(nodes, blocks, n_tri, o, d, t_max, skey, snode)
-    return surface(tri, tri_nrm, tri_mat, ground_on, ground_z, o, d, i, t, u, v)
+def hit_scene(geo: ti.template(), frame, o, d, t_max: ti.f32, skey: ti.template(),
+              snode: ti.template()):
+    """Closest surface (a :data:`Hit`; material -1 on a miss). skey, snode: the walk
+    stack (``traversal.walk_stack``)."""
+    i, t, u, v = closest_hit(geo.nodes, geo.blocks, frame.n_tri, o, d, t_max, skey, snode)
+    return surface(geo, frame.ground_on, frame.ground_z, o, d, i, t, u, v)
 
 
 @ti.func
-def hit_scene_pair(nodes: ti.template(), blocks: ti.template(), tri: ti.template(),
-                   tri_nrm: ti.template(), tri_mat: ti.template(), n_tri: ti.i32,
-                   ground_on: ti.i32, ground_z: ti.f32, oa, da, live_a: ti.i32, ob, db,
-                   live_b: ti.i32, ska: ti.template(), sna: ti.template(), skb: ti.template(),
+def hit_scene_pair(geo: ti.template(), frame, oa, da, live_a: ti.i32, ob, db, live_b: ti.i32,
+                   ska: ti.template(), sna: ti.template(), skb: ti.template(),
                    snb: ti.template()):
     """:func:`hit_scene` of two rays walked together (``traversal.closest_hit_pair``);
     a ray with live 0 is not traced (its material comes back -1)."""
-    ia, ta, ua, va, ib, tb, ub, vb = closest_hit_pair(nodes, blocks, n_tri, oa, da, live_a, ob,
-                                                      db, live_b, INF, ska, sna, skb, snb)
-    mat_a, ta, nga, nsa = surface(tri, tri_nrm, tri_mat, ground_on if live_a != 0 else 0,
-                                  ground_z, oa, da, ia, ta, ua, va)
-    mat_b, tb, ngb, nsb = surface(tri, tri_nrm, tri_mat, ground_on if live_b != 0 else 0,
-                                  ground_z, ob, db, ib, tb, ub, vb)
-    return mat_a, ta, nga, nsa, mat_b, tb, ngb, nsb
+    ia, ta, ua, va, ib, tb, ub, vb = closest_hit_pair(geo.nodes, geo.blocks, frame.n_tri, oa,
+                                                      da, live_a, ob, db, live_b, INF, ska,
+                                                      sna, skb, snb)
+    hit_a = surface(geo, frame.ground_on if live_a != 0 else 0, frame.ground_z, oa, da, ia, ta,
+                    ua, va)
+    hit_b = surface(geo, frame.ground_on if live_b != 0 else 0, frame.ground_z, ob, db, ib, tb,
+                    ub, vb)
+    return hit_a, hit_b
 
 
 @ti.func
-def surface(tri: ti.template(), tri_nrm: ti.template(), tri_mat: ti.template(),
-            ground_on: ti.i32, ground_z: ti.f32, o, d, i: ti.i32, t: ti.f32, u: ti.f32,
-            v: ti.f32):
-    """(material, t, geometric normal, shading normal) of triangle hit i at t (u, v its
-    barycentrics; i < 0 none) or of the ground plane where that is nearer."""
+def surface(geo: ti.template(), ground_on: ti.i32, ground_z: ti.f32, o, d, i: ti.i32,
+            t: ti.f32, u: ti.f32, v: ti.f32):
+    """The :data:`Hit` of triangle hit i at t (u, v its barycentrics; i < 0 none) or of
+    the ground plane where that is nearer."""
     mat = -1
     t_hit = t
     ng = ti.Vector([0.0, 0.0, 1.0])
     ns = ng
     if i >= 0:
-        mat = tri_mat[i]
-        ng = tri[i, 1].cross(tri[i, 2]).normalized()
-        ns = ((1.0 - u - v) * tri_nrm[i, 0] + u * tri_nrm[i, 1] + v * tri_nrm[i, 2]).normalized()
+        mat = geo.tri_mat[i]
+        ng = geo.tri[i, 1].cross(geo.tri[i, 2]).normalized()
+        ns = ((1.0 - u - v) * geo.tri_nrm[i, 0] + u * geo.tri_nrm[i, 1]
+              + v * geo.tri_nrm[i, 2]).normalized()
     if ground_on != 0 and d.z != 0.0:
         tg = (ground_z - o.z) / d.z
         if 0.0 < tg < t_hit:
@@ -61,7 +76,7 @@ def surface(tri: ti.template(), tri_nrm: ti.template(), tri_mat: ti.template(),
             mat = MAT_GROUND
             ng = ti.Vector([0.0, 0.0, 1.0])
             ns = ng
-    return mat, t_hit, ng, ns
+    return Hit(mat=mat, t=t_hit, ng=ng, ns=ns)
 
 
 @ti.func
@@ -70,24 +85,27 @@ def exp_vec(v):
 
 
 @ti.func
-def shadow(nodes: ti.template(), blocks: ti.template(), tri: ti.template(),
-           tri_nrm: ti.template(), tri_mat: ti.template(), n_tri: ti.i32, ground_on: ti.i32,
-           ground_z: ti.f32, mats: ti.template(), o, d, medium: ti.i32, eps: ti.f32,
-           transparent: ti.i32, skey: ti.template(), snode: ti.template()):
-    """Transmittance towards the sun along o + t d: (vec3, 1 if it crossed a dielectric)."""
+def shadow(geo: ti.template(), frame, o, d, medium: ti.i32, skey: ti.template(),
+           snode: ti.template()):
+    """Transmittance towards the sun along o + t d: (vec3, 1 if it crossed a dielectric);
+    ``medium`` the one the ray starts in."""
+    mats = ti.static(geo.mats)
+    eps = frame.eps
     tr = ti.Vector([1.0, 1.0, 1.0])
     through = 0
     cur = medium
     k = 0
-    if transparent == 0:  # blocked or not: the ground plane, then any triangle
+    if frame.transparent_shadows == 0:  # blocked or not: the ground plane, then any triangle
         k = MAX_SHADOW_CROSSINGS + 1
-        if ground_on != 0 and d.z != 0.0 and (ground_z - o.z) / d.z > 0.0:
+        if frame.ground_on != 0 and d.z != 0.0 and (frame.ground_z - o.z) / d.z > 0.0:
             tr = ti.Vector([0.0, 0.0, 0.0])
-        elif any_hit(nodes, blocks, n_tri, o, d, INF, skey, snode) != 0:
+        elif any_hit(geo.nodes, geo.blocks, frame.n_tri, o, d, INF, skey, snode) != 0:
             tr = ti.Vector([0.0, 0.0, 0.0])
     while k <= MAX_SHADOW_CROSSINGS:
-        mat, t, ng, _ns = hit_scene(nodes, blocks, tri, tri_nrm, tri_mat, n_tri, ground_on,
-                                    ground_z, o, d, INF, skey, snode)
+        hit = hit_scene(geo, frame, o, d, INF, skey, snode)
+        mat = hit.mat
+        t = hit.t
+        ng = hit.ng
         if mat < 0:
             break
         props = mats[mat, 3]

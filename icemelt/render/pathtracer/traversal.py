@@ -45,6 +45,10 @@ BLOCK_ROWS = 10
 INF = 3.0e38
 #: Key of a lane whose box the ray misses (the bits of the largest finite f32).
 KEY_INF = 0x7F7FFFFF
+#: A ray set up for a walk (:func:`_begin`) and the walk's state (:func:`_step`).
+Ray = ti.types.struct(o=vec3, d=vec3, inv=vec3, oi=vec3, rows=ti.types.vector(7, ti.i32),
+                      enters=ti.i32)
+Walk = ti.types.struct(k=ti.i32, sp=ti.i32, best=ti.i32, best_t=ti.f32, bu=ti.f32, bv=ti.f32)
 
 
 @ti.func
@@ -109,16 +113,16 @@ def _min8(v):
 
 
 @ti.func
-def _leaf(blocks: ti.template(), b: ti.i32, o, d, best: ti.i32, best_t: ti.f32, bu: ti.f32,
-          bv: ti.f32, lane0: ti.i32):
+def _leaf(blocks: ti.template(), b: ti.i32, o, d, w: ti.template(), lane0: ti.i32):
     """Test the (up to 8) triangles of leaf block ``b`` at once, Moeller-Trumbore in
-    8-wide vector arithmetic; keeps the nearest hit.
+    8-wide vector arithmetic; keeps the nearest hit in the walk state ``w``.
 
     As in the walk, each lane's hit is an integer key (distance bits, lane in the low
     3 bits) and one minimum over the lanes picks the nearest: written this way the
     compiler keeps the 8 tests in vector registers (about 18 ns for 8 triangles
     against 67 ns for 8 scalar tests with early exits). The hit's t, u, v are read
     from its lane."""
+    best_t = w.best_t
     r = b * BLOCK_ROWS
     v0x, v0y, v0z = blocks[r], blocks[r + 1], blocks[r + 2]
     e1x, e1y, e1z = blocks[r + 3], blocks[r + 4], blocks[r + 5]
@@ -151,9 +155,8 @@ def _leaf(blocks: ti.template(), b: ti.i32, o, d, best: ti.i32, best_t: ti.f32, 
     near = _min8(key)
     if near != KEY_INF:
         lane = near & 7
-        best = ti.bit_cast(blocks[r + 9][lane], ti.i32)
-        best_t, bu, bv = tt[lane], uu[lane], vv[lane]
-    return best, best_t, bu, bv
+        w.best = ti.bit_cast(blocks[r + 9][lane], ti.i32)
+        w.best_t, w.bu, w.bv = tt[lane], uu[lane], vv[lane]
 
 
 @ti.func
@@ -167,9 +170,9 @@ def walk_stack():
 
 @ti.func
 def _begin(nodes: ti.template(), o, d, t_max: ti.f32):
-    """Set-up of a walk along o + t d: (1 / d, o / d, the rows of the near and far
-    planes of each axis (lo or hi by the direction's sign) and the lane base, 1 if the
-    ray enters the root's own box before t_max else 0)."""
+    """Set-up of a walk along o + t d: the :data:`Ray` (1 / d, o / d, the rows of the
+    near and far planes of each axis (lo or hi by the direction's sign) and the lane
+    base, ``enters`` 1 if the ray enters the root's own box before t_max else 0)."""
     inv = _safe_inverse(d)
     oi = o * inv
     nx = 0 if inv.x >= 0.0 else 1
@@ -186,16 +189,20 @@ def _begin(nodes: ti.template(), o, d, t_max: ti.f32):
     t_in = _max(_max(_max(_min(t0.x, t1.x), _min(t0.y, t1.y)), _min(t0.z, t1.z)), 0.0)
     t_out = _min(_min(_min(_max(t0.x, t1.x), _max(t0.y, t1.y)), _max(t0.z, t1.z)), t_max)
     rows = ti.Vector([nx, ny, nz, 1 - nx, 5 - ny, 9 - nz, lane0], dt=ti.i32)
-    return inv, oi, rows, 1 if t_in <= t_out else 0
+    return Ray(o=o, d=d, inv=inv, oi=oi, rows=rows, enters=1 if t_in <= t_out else 0)
 
 
 @ti.func
-def _step(nodes: ti.template(), blocks: ti.template(), o, d, inv, oi, rows, k: ti.i32,
-          sp: ti.i32, best: ti.i32, best_t: ti.f32, bu: ti.f32, bv: ti.f32,
+def _step(nodes: ti.template(), blocks: ti.template(), ray, w: ti.template(),
           skey: ti.template(), snode: ti.template(), shadow: ti.template()):
-    """One step of the walk: visit node or leaf ``k``, then, unless it went down to a
-    child, pop the next one. Returns (k, sp, going, best, best_t, bu, bv); going 0
-    when the walk is over."""
+    """One step of the walk of ``ray`` (a :data:`Ray`) in the walk state ``w`` (a
+    :data:`Walk`, updated in place): visit node or leaf ``w.k``, then, unless it went
+    down to a child, pop the next one. Returns going: 0 when the walk is over."""
+    inv = ray.inv
+    oi = ray.oi
+    rows = ray.rows
+    k = w.k
+    sp = w.sp
     lane0 = rows[6]
     going = 1
     down = 0
@@ -212,7 +219,7 @@ def _step(nodes: ti.template(), blocks: ti.template(), o, d, inv, oi, rows, k: t
             t_in = _max(_max(lx[j] * inv.x - oi.x, ly[j] * inv.y - oi.y),
                         _max(lz[j] * inv.z - oi.z, 0.0))
             t_out = _min(_min(hx[j] * inv.x - oi.x, hy[j] * inv.y - oi.y),
-                         _min(hz[j] * inv.z - oi.z, best_t))
+                         _min(hz[j] * inv.z - oi.z, w.best_t))
             key[j] = ((ti.bit_cast(t_in, ti.i32) & ~7) | (lane0 + j)) if t_in <= t_out else KEY_INF
         near = _min8(key)
         if near != KEY_INF:
@@ -228,13 +235,13 @@ def _step(nodes: ti.template(), blocks: ti.template(), o, d, inv, oi, rows, k: t
             k = ti.bit_cast(nodes[row + 6][near & 7], ti.i32)
             down = 1
     else:
-        best, best_t, bu, bv = _leaf(blocks, ~k, o, d, best, best_t, bu, bv, lane0)
+        _leaf(blocks, ~k, ray.o, ray.d, w, lane0)
         if ti.static(shadow):
-            if best >= 0:
+            if w.best >= 0:
                 sp = 0
     if down == 0:
         going = 0
-        limit = ti.bit_cast(best_t, ti.i32)
+        limit = ti.bit_cast(w.best_t, ti.i32)
         while sp > 0:
             sp -= 1
             # The entry's nearest lane left is kept beside it: an entry beyond the hit
@@ -252,7 +259,9 @@ def _step(nodes: ti.template(), blocks: ti.template(), o, d, inv, oi, rows, k: t
                 sp += 1 if (second & ~7) <= limit else 0
                 going = 1
                 break
-    return k, sp, going, best, best_t, bu, bv
+    w.k = k
+    w.sp = sp
+    return going
 
 
 @ti.func
@@ -271,12 +280,12 @@ def _walk(nodes: ti.template(), blocks: ti.template(), o, d, t_max: ti.f32,
     without reading its keys. The stack holds at most one entry per level of the
     tree. ``shadow``: stop at the first hit.
     """
-    inv, oi, rows, going = _begin(nodes, o, d, t_max)
-    k, sp, best, best_t, bu, bv = 0, 0, -1, t_max, 0.0, 0.0
+    ray = _begin(nodes, o, d, t_max)
+    w = Walk(k=0, sp=0, best=-1, best_t=t_max, bu=0.0, bv=0.0)
+    going = ray.enters
     while going != 0:
-        k, sp, going, best, best_t, bu, bv = _step(nodes, blocks, o, d, inv, oi, rows, k, sp,
-                                                   best, best_t, bu, bv, skey, snode, shadow)
-    return best, best_t, bu, bv
+        going = _step(nodes, blocks, ray, w, skey, snode, shadow)
+    return w.best, w.best_t, w.bu, w.bv
 
 
 @ti.func
@@ -289,21 +298,25 @@ def closest_hit_pair(nodes: ti.template(), blocks: ti.template(), n: ti.i32, oa,
     walk is one chain of dependent loads and tests, and two independent chains keep
     the core busy where one leaves it waiting (15-18 % faster than one walk after
     the other). Returns (ia, ta, ua, va, ib, tb, ub, vb) as closest_hit's."""
-    inva, oia, rowsa, ga = ti.Vector([0.0] * 3), ti.Vector([0.0] * 3), ti.Vector([0] * 7), 0
-    invb, oib, rowsb, gb = inva, oia, rowsa, 0
+    idle = Ray(o=oa, d=da, inv=ti.Vector([0.0] * 3), oi=ti.Vector([0.0] * 3),
+               rows=ti.Vector([0] * 7), enters=0)
+    ray_a = idle
+    ray_b = idle
     if n > 0 and live_a != 0:
-        inva, oia, rowsa, ga = _begin(nodes, oa, da, t_max)
+        ray_a = _begin(nodes, oa, da, t_max)
     if n > 0 and live_b != 0:
-        invb, oib, rowsb, gb = _begin(nodes, ob, db, t_max)
-    ka, spa, ia, ta, ua, va = 0, 0, -1, t_max, 0.0, 0.0
-    kb, spb, ib, tb, ub, vb = 0, 0, -1, t_max, 0.0, 0.0
+        ray_b = _begin(nodes, ob, db, t_max)
+    ga = ray_a.enters
+    gb = ray_b.enters
+    wa = Walk(k=0, sp=0, best=-1, best_t=t_max, bu=0.0, bv=0.0)
+    wb = Walk(k=0, sp=0, best=-1, best_t=t_max, bu=0.0, bv=0.0)
     while ga + gb != 0:
         if ga != 0:
-            ka, spa, ga, ia, ta, ua, va = _step(nodes, blocks, oa, da, inva, oia, rowsa, ka, spa,
-                                                ia, ta, ua, va, ska, sna, False)
+            ga = _step(nodes, blocks, ray_a, wa, ska, sna, False)
         if gb != 0:
-            kb, spb, gb, ib, tb, ub, vb = _step(nodes, blocks, ob, db, invb, oib, rowsb, kb, spb,
-                                                ib, tb, ub, vb, skb, snb, False)
+            gb = _step(nodes, blocks, ray_b, wb, skb, snb, False)
+    ia, ta, ua, va = wa.best, wa.best_t, wa.bu, wa.bv
+    ib, tb, ub, vb = wb.best, wb.best_t, wb.bu, wb.bv
     return ia, ta, ua, va, ib, tb, ub, vb
 
 
@@ -341,44 +354,36 @@ def any_hit(nodes: ti.template(), blocks: ti.template(), n: ti.i32, o, d, t_max:
 
 @lean
 @ti.kernel
-def _query_bvh(nodes: ti.types.ndarray(dtype=vec8, ndim=1),
-               blocks: ti.types.ndarray(dtype=vec8, ndim=1),
-               tri_id: ti.types.ndarray(dtype=ti.i32, ndim=1), n: ti.i32,
-               origins: ti.types.ndarray(dtype=vec3, ndim=1),
-               dirs: ti.types.ndarray(dtype=vec3, ndim=1), t_max: ti.f32,
-               hit_id: ti.types.ndarray(dtype=ti.i32, ndim=1),
-               hit_t: ti.types.ndarray(dtype=ti.f32, ndim=1),
-               hit_uv: ti.types.ndarray(dtype=ti.math.vec2, ndim=1),
-               hit_any: ti.types.ndarray(dtype=ti.i32, ndim=1)):
-    for r in range(origins.shape[0]):
-        skey, snode = walk_stack()
-        i, t, u, v = closest_hit(nodes, blocks, n, origins[r], dirs[r], t_max, skey, snode)
-        hit_id[r] = tri_id[i] if i >= 0 else -1
-        hit_t[r] = t if i >= 0 else INF
-        hit_uv[r] = ti.Vector([u, v])
-        hit_any[r] = any_hit(nodes, blocks, n, origins[r], dirs[r], t_max, skey, snode)
-
-
-@lean
-@ti.kernel
-def _query_brute(tri: ti.types.ndarray(dtype=vec3, ndim=2),
-                 tri_id: ti.types.ndarray(dtype=ti.i32, ndim=1), n: ti.i32,
-                 origins: ti.types.ndarray(dtype=vec3, ndim=1),
-                 dirs: ti.types.ndarray(dtype=vec3, ndim=1), t_max: ti.f32,
-                 hit_id: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                 hit_t: ti.types.ndarray(dtype=ti.f32, ndim=1),
-                 hit_uv: ti.types.ndarray(dtype=ti.math.vec2, ndim=1),
-                 hit_any: ti.types.ndarray(dtype=ti.i32, ndim=1)):
+def _query(nodes: ti.types.ndarray(dtype=vec8, ndim=1),
+           blocks: ti.types.ndarray(dtype=vec8, ndim=1),
+           tri: ti.types.ndarray(dtype=vec3, ndim=2),
+           tri_id: ti.types.ndarray(dtype=ti.i32, ndim=1), n: ti.i32,
+           origins: ti.types.ndarray(dtype=vec3, ndim=1),
+           dirs: ti.types.ndarray(dtype=vec3, ndim=1), t_max: ti.f32,
+           hit_id: ti.types.ndarray(dtype=ti.i32, ndim=1),
+           hit_t: ti.types.ndarray(dtype=ti.f32, ndim=1),
+           hit_uv: ti.types.ndarray(dtype=ti.math.vec2, ndim=1),
+           hit_any: ti.types.ndarray(dtype=ti.i32, ndim=1), brute: ti.template()):
+    """Closest and any hit of every ray: by the tree walks, or (``brute``) by testing
+    every triangle, the reference the tests compare the tree against."""
     for r in range(origins.shape[0]):
         best = -1
         best_t = t_max
         bu = 0.0
         bv = 0.0
-        for i in range(n):
-            t, u, v = intersect_triangle(tri, i, origins[r], dirs[r], best_t)
-            if t < best_t:
-                best, best_t, bu, bv = i, t, u, v
+        found = 0
+        if ti.static(brute):
+            for i in range(n):
+                t, u, v = intersect_triangle(tri, i, origins[r], dirs[r], best_t)
+                if t < best_t:
+                    best, best_t, bu, bv = i, t, u, v
+            found = 1 if best >= 0 else 0
+        else:
+            skey, snode = walk_stack()
+            best, best_t, bu, bv = closest_hit(nodes, blocks, n, origins[r], dirs[r], t_max,
+                                               skey, snode)
+            found = any_hit(nodes, blocks, n, origins[r], dirs[r], t_max, skey, snode)
         hit_id[r] = tri_id[best] if best >= 0 else -1
         hit_t[r] = best_t if best >= 0 else INF
         hit_uv[r] = ti.Vector([bu, bv])
-        hit_any[r] = 1 if best >= 0 else 0
+        hit_any[r] = found
