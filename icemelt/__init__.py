@@ -11,7 +11,11 @@ step) over ``scene`` (the schema) and ``runtime``. Modules that used to sit at t
 level (``icemelt.solver``, ``icemelt.state``, ``icemelt.cli``, ...) still import, with a
 DeprecationWarning naming their new place (:data:`MOVED`).
 """
+import importlib as _importlib
+import importlib.machinery as _machinery
 import os as _os
+import sys as _sys
+import warnings as _warnings
 
 # Taichi prints a banner on import; the library stays quiet unless asked.
 _os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
@@ -39,17 +43,12 @@ class _MovedModules:
         head, _, name = fullname.partition(".")
         if head != __name__ or name not in MOVED:
             return None
-        import importlib.machinery
-
-        return importlib.machinery.ModuleSpec(fullname, self)
+        return _machinery.ModuleSpec(fullname, self)
 
     def create_module(self, spec):
-        import importlib
-        import warnings
-
         new = f"{__name__}.{MOVED[spec.name.partition('.')[2]]}"
-        warnings.warn(f"{spec.name} moved to {new}", DeprecationWarning, stacklevel=2)
-        return importlib.import_module(new)
+        _warnings.warn(f"{spec.name} moved to {new}", DeprecationWarning, stacklevel=2)
+        return _importlib.import_module(new)
 
     def exec_module(self, module):
         pass
@@ -58,13 +57,9 @@ class _MovedModules:
 def __getattr__(name):
     # ``from icemelt import cli`` for a moved module (the finder above does the rest)
     if name in MOVED:
-        import importlib
-
-        return importlib.import_module(f"{__name__}.{name}")
+        return _importlib.import_module(f"{__name__}.{name}")
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-
-import sys as _sys  # noqa: E402
 
 if not any(isinstance(f, _MovedModules) for f in _sys.meta_path):
     _sys.meta_path.insert(0, _MovedModules())   # before any finder that would look on disk

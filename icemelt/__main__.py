@@ -5,12 +5,12 @@ with 128 + the signal's number."""
 import sys
 
 from icemelt.app.interrupt import Interrupted, signals_raise
+from icemelt.app.cli import main as cli_main
 
 
 def main() -> int:
     with signals_raise():
         try:
-            from icemelt.app.cli import main as cli_main
 
             return cli_main()
         except Interrupted as e:  # while importing (cli_main reports its own)

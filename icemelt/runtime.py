@@ -38,6 +38,10 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional, Tuple
+import ctypes.util
+import platform
+import taichi as ti
+import shutil
 
 log = logging.getLogger(__name__)
 
@@ -53,8 +57,6 @@ def default_arch() -> str:
     device may be Mesa's software rasteriser (lavapipe), much slower than the CPU
     backend.
     """
-    import ctypes.util
-    import platform
 
     if platform.system() == "Darwin" and platform.machine() == "arm64":
         return "metal"
@@ -195,7 +197,6 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False,
     if arch in _GPU_REQUESTS:
         arch = _resolve_gpu(arch)
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
-    import taichi as ti
 
     ti_arch = {"cpu": ti.cpu, "gpu": ti.gpu, "cuda": ti.cuda,
                "vulkan": ti.vulkan, "metal": ti.metal}[arch]
@@ -259,7 +260,6 @@ def shutdown() -> None:
     """Stop Taichi, writing the kernels compiled in this process to the offline cache
     (registered by :func:`init` to run at exit; harmless when nothing runs). All
     fields and ndarrays are gone afterwards."""
-    import taichi as ti
 
     if ti.lang.impl.get_runtime().prog is None:
         return
@@ -271,7 +271,6 @@ def shutdown() -> None:
     except Exception as e:  # at exit: never turn a finished run into a traceback
         log.warning("writing the compiled kernels to %s failed: %s", cache_dir(), e)
     if throw_away is not None and throw_away.name.startswith(_NO_CACHE_PREFIX):
-        import shutil
 
         shutil.rmtree(throw_away, ignore_errors=True)
 
@@ -279,7 +278,6 @@ def shutdown() -> None:
 def compile_seconds() -> float:
     """Seconds this process has spent compiling kernels (Taichi's own count; kernels
     loaded from the offline cache add nothing), 0 before :func:`init`."""
-    import taichi as ti
 
     prog = ti.lang.impl.get_runtime().prog
     return 0.0 if prog is None else float(prog.get_total_compilation_time())
@@ -303,7 +301,6 @@ def lean(kernel: Callable) -> Callable:
     """
     @functools.wraps(kernel)
     def call(*args, **kwargs):
-        import taichi as ti
 
         cfg = ti.lang.impl.current_cfg()
         old = {k: getattr(cfg, k) for k in LEAN_OPTIONS}
@@ -320,7 +317,6 @@ def lean(kernel: Callable) -> Callable:
 
 def current() -> RuntimeInfo | None:
     """The running backend as Taichi reports it, or None before :func:`init`."""
-    import taichi as ti
 
     if ti.lang.impl.get_runtime().prog is None:
         return None

@@ -32,6 +32,8 @@ import statistics
 import time
 
 from icemelt.scene import scene_from_dict
+from icemelt.sim.solver import Simulation
+import taichi as ti
 
 
 def dam_break(n_water: int, spacing: float = 0.01) -> dict:
@@ -97,9 +99,7 @@ def run_case(n_water: int, steps: int, warmup: int, case: str = "dam_break",
     there were none), ``particle_steps_per_s`` (moving particles over ``ms_per_step``),
     ``seconds`` (the window's wall time), the particle counts, build and settle times.
     """
-    import taichi as ti
 
-    from icemelt.sim.solver import Simulation
 
     loaded = scene_from_dict(CASES[case](n_water), source=f"<bench {case} {n_water}>")
     t0 = time.perf_counter()

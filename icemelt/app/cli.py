@@ -23,6 +23,25 @@ from icemelt.app.run_command import prepare_resume, run_locked
 from icemelt.io import RunDirError
 from icemelt.app.interrupt import exit_code, signal_name, signals_raise
 from icemelt.scene import SceneError, load_scene
+from icemelt.sim.builder import build_model
+from icemelt.core.state import KIND_NAMES
+from icemelt.sim.limits import (PEAK_MEMORY_LEAVES_OUT, peak_memory_parts, surface_bytes, voxelize_bytes)
+from icemelt.app.bench import format_case, run_case
+from icemelt.io.lock import RunLock
+from icemelt.render.rerender import load_run
+from icemelt.render import rerender_run
+from icemelt.render.cluster import parse_cluster, render_on_cluster
+from icemelt.export.interop import check_formats, export_run
+from icemelt.io.plots import plot_run
+from icemelt.io.slices import plot_air_slices
+from icemelt.render.raster import vulkan_available
+from icemelt.app.viewer import Viewer, display_problem
+from icemelt.sim.solver import SimulationBlowUp
+from icemelt.sim.builder import OVERLAP_LOGGER
+from icemelt.geometry.meshio import MeshError
+from icemelt.io.checkpoint import CheckpointError
+from icemelt.export.errors import ExportError
+from icemelt.render import RenderError
 
 log = logging.getLogger(__name__)
 
@@ -47,8 +66,6 @@ def _load(scene_arg: Optional[str]):
 
 
 def cmd_check(args) -> int:
-    from icemelt.sim.builder import build_model
-    from icemelt.core.state import KIND_NAMES
 
     loaded = load_scene(args.scene)
     start_taichi(args.arch)
@@ -82,8 +99,6 @@ def cmd_check(args) -> int:
 
 def _memory_lines(loaded, p) -> List[str]:
     """``icemelt check``'s estimate of the run's peak resident memory, part by part."""
-    from icemelt.sim.limits import (PEAK_MEMORY_LEAVES_OUT, peak_memory_parts, surface_bytes,
-                                voxelize_bytes)
 
     scene, file = loaded.scene, str(loaded.path)
     counts = p.built.counts
@@ -99,7 +114,6 @@ def _memory_lines(loaded, p) -> List[str]:
 
 
 def cmd_bench(args) -> int:
-    from icemelt.app.bench import format_case, run_case
 
     info = start_taichi(args.arch)
     print(f"backend {info.arch}, {info.threads or 'n/a'} CPU threads")
@@ -125,8 +139,6 @@ def cmd_run(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from icemelt.io.lock import RunLock
-    from icemelt.render.rerender import load_run
 
     load_run(args.run_dir)  # a bad RUN_DIR fails before Taichi starts
     with RunLock.reader(args.run_dir, "icemelt render"):
@@ -134,11 +146,9 @@ def cmd_render(args) -> int:
 
 
 def _render(args) -> int:
-    from icemelt.render import rerender_run
 
     t0 = time.perf_counter()
     if args.cluster is not None:
-        from icemelt.render.cluster import parse_cluster, render_on_cluster
 
         res = render_on_cluster(args.run_dir, parse_cluster(args.cluster), mode=args.mode,
                                 spp=args.spp, resolution=args.resolution, arch=args.arch)
@@ -153,9 +163,6 @@ def _render(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from icemelt.export.interop import check_formats, export_run
-    from icemelt.io.lock import RunLock
-    from icemelt.render.rerender import load_run
 
     check_formats(args.format)
     load_run(args.run_dir)  # a bad RUN_DIR fails before Taichi starts
@@ -175,9 +182,6 @@ def cmd_plot(args) -> int:
     # matplotlib's own notes (a config folder it cannot write, as under a read-only
     # HOME, where it falls back to a temporary one) are no concern of the user's
     logging.getLogger("matplotlib").setLevel(logging.ERROR)
-    from icemelt.io.lock import RunLock
-    from icemelt.io.plots import plot_run
-    from icemelt.io.slices import plot_air_slices
 
     with RunLock.reader(args.run_dir, "icemelt plot"):
         files = plot_run(args.run_dir)
@@ -189,9 +193,6 @@ def cmd_plot(args) -> int:
 
 
 def cmd_view(args) -> int:
-    from icemelt.render.raster import vulkan_available
-    from icemelt.app.viewer import Viewer, display_problem
-    from icemelt.sim.solver import SimulationBlowUp
 
     if not args.offscreen and (args.frames is not None or args.out is not None):
         raise UsageError("--frames and --out go with --offscreen")
@@ -231,7 +232,6 @@ def cmd_view(args) -> int:
 def _logging(verbose: bool, strict: bool = False):
     """INFO (verbose) or WARNING logs of the ``icemelt`` logger to stderr, for one call;
     ``strict`` silences the overlap warnings (they become the error of _refuse_overlaps)."""
-    from icemelt.sim.builder import OVERLAP_LOGGER
 
     logger = logging.getLogger("icemelt")
     overlaps = logging.getLogger(OVERLAP_LOGGER)
@@ -252,10 +252,6 @@ def _logging(verbose: bool, strict: bool = False):
 
 def _user_errors() -> tuple:
     """Exceptions that mean bad input: one line on stderr, exit 2, no traceback."""
-    from icemelt.geometry.meshio import MeshError
-    from icemelt.io.checkpoint import CheckpointError
-    from icemelt.export.errors import ExportError
-    from icemelt.render import RenderError
 
     return (UsageError, SceneError, MeshError, runtime.BackendUnavailable, RunDirError,
             RenderError, CheckpointError, ExportError)

@@ -22,6 +22,18 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, List, Optional
+from icemelt.io.checkpoint import CheckpointError
+from icemelt.sim.solver import Simulation
+from icemelt.render import FrameOutputs
+from icemelt.export.interop import InteropExports
+from icemelt.io.checkpoint import write_checkpoint
+from icemelt.export.interop import remove_stale as remove_stale_exports
+from icemelt.render import remove_stale_outputs
+from icemelt.render.frames import FRAMES_DIR
+from icemelt.scene import resolved_yaml
+from icemelt.io import frame_record
+from icemelt import runtime
+from icemelt.sim.solver import SimulationBlowUp
 
 log = logging.getLogger(__name__)
 
@@ -120,8 +132,6 @@ class Run:
 
     def __init__(self, loaded, run_dir=None, *, state: Optional[dict] = None,
                  profile: bool = False, model=None):
-        from icemelt.io.checkpoint import CheckpointError
-        from icemelt.sim.solver import Simulation
 
         self.loaded = loaded
         self.scene = scene = loaded.scene
@@ -145,9 +155,7 @@ class Run:
         self.output_compile = 0.0  # s of it spent compiling kernels
         self._log = None
         if run_dir is not None:
-            from icemelt.render import FrameOutputs
 
-            from icemelt.export.interop import InteropExports
 
             interop = InteropExports(loaded, run_dir.root,
                                      [f for f in scene.output.export if f in INTEROP_EXPORTS],
@@ -161,11 +169,6 @@ class Run:
     def open(self) -> None:
         """Prepare the run folder: a new run writes scene.yaml, frame 0 and a first
         checkpoint; a resumed one drops what lies after its checkpoint's frame."""
-        from icemelt.io.checkpoint import write_checkpoint
-        from icemelt.export.interop import remove_stale as remove_stale_exports
-        from icemelt.render import remove_stale_outputs
-        from icemelt.render.frames import FRAMES_DIR
-        from icemelt.scene import resolved_yaml
 
         rd, sim, w = self.run_dir, self.sim, self.written
         if self.resumed:
@@ -202,8 +205,6 @@ class Run:
     def advance(self, stop: Optional[StopSignals] = None) -> int:
         """Simulate one output frame and write what is due (a checkpoint too when
         ``stop`` was requested meanwhile); returns its steps."""
-        from icemelt.io import frame_record
-        from icemelt.io.checkpoint import write_checkpoint
 
         sim = self.sim
         t0 = time.perf_counter()
@@ -241,7 +242,6 @@ class Run:
     def _write_outputs(self, frame: int, arrays) -> list:
         """The frame's pictures and meshes (returns the files written); the kernels
         compiled meanwhile (the first pictures) are counted in output_compile."""
-        from icemelt import runtime
 
         c0 = runtime.compile_seconds()
         try:
@@ -267,7 +267,6 @@ class Run:
 
         A blow-up returns status ``blowup`` (the last good checkpoint stays); a second
         Ctrl-C propagates KeyboardInterrupt."""
-        from icemelt.sim.solver import SimulationBlowUp
 
         sim = self.sim
         stop = stop if stop is not None else StopSignals()

@@ -15,6 +15,13 @@ from icemelt.core.timing import process_seconds
 from icemelt.io import RunDir, RunDirError
 from icemelt.io.run_dir import SCENE_FILE
 from icemelt.scene import load_scene
+from icemelt.io.checkpoint import read_checkpoint
+from icemelt.io.lock import RunLock
+from icemelt.app.progress import StartTicker, cache_is_cold
+from icemelt.app.run import Run
+from icemelt.app.run import StopSignals
+from icemelt.render.frames import full_quality_args
+from tqdm import tqdm
 
 log = logging.getLogger(__name__)
 
@@ -26,8 +33,6 @@ def _resume_hint(run_dir: RunDir) -> str:
 def prepare_resume(args):
     """(loaded, run_dir, state, lock) of ``--resume RUN_DIR``, the folder's lock held
     before anything of it is read; raises the user errors."""
-    from icemelt.io.checkpoint import read_checkpoint
-    from icemelt.io.lock import RunLock
 
     if args.scene is not None:
         raise UsageError("give either SCENE or --resume RUN_DIR, not both")
@@ -50,11 +55,7 @@ def prepare_resume(args):
 def run_locked(args, loaded, run_dir, state, lock) -> int:
     """``icemelt run`` once a resumed run's folder is locked (``lock``); a new run takes
     the lock of its folder just before writing to it."""
-    from tqdm import tqdm
 
-    from icemelt.io.lock import RunLock
-    from icemelt.app.progress import StartTicker, cache_is_cold
-    from icemelt.app.run import Run
 
     resume = state is not None
     loaded = scene_with_overrides(loaded, args.frames, None if resume else args.out, args.export,
@@ -100,7 +101,6 @@ def run_locked(args, loaded, run_dir, state, lock) -> int:
 
 def _drive_run(run, run_dir, info, bar, ticker) -> int:
     """The frames of ``run`` with the progress bar, then the summary lines."""
-    from icemelt.app.run import StopSignals
 
     sim, loaded = run.sim, run.loaded
     n_frames = run.n_frames
@@ -169,7 +169,6 @@ def _summary_line(run, res, run_compile: float, info) -> str:
 
 def _pictures_line(run, res) -> str:
     """The last line of a finished run: the video and how to render it again."""
-    from icemelt.render.frames import full_quality_args
 
     root = run.run_dir.root
     again = f"icemelt render {root} {full_quality_args()}"

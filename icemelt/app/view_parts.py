@@ -12,6 +12,7 @@ import numpy as np
 
 from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_WATER
 from icemelt.render.raster import KIND_COLORS
+import socket
 
 COLOR_MODES = ("kind", "temperature", "speed")
 KEY_HELP = ("space pause  n step  r reset  c colour  m surfaces  e emitters  "
@@ -41,7 +42,6 @@ def display_problem(env=None, platform: str = sys.platform) -> Optional[str]:
         if env.get("WAYLAND_DISPLAY"):
             return "a Wayland session without XWayland (DISPLAY is not set)"
         return "no display (DISPLAY / WAYLAND_DISPLAY not set)"
-    import socket
 
     host, _, rest = display.rpartition(":")
     try:

@@ -32,6 +32,9 @@ from icemelt.app.view_parts import (COLOR_MODES, KEY_HELP, T_RANGE, _SURFACE_COL
                                     OrbitCamera, display_available, display_problem,
                                     particle_colors, ramp)
 from icemelt.core.state import KIND_AIR, KIND_NAMES
+from icemelt.app.run import Run
+from icemelt.surface import surfaces_by_kind
+from icemelt.render.frames import write_png
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +51,6 @@ class Viewer:
 
     def __init__(self, loaded, resolution: Sequence[int] = (960, 540), show_window: bool = True,
                  particle_radius: Optional[float] = None):
-        from icemelt.app.run import Run
 
         self.loaded = loaded
         self.scene = loaded.scene
@@ -200,7 +202,6 @@ class Viewer:
         self._scene3d.particles(self._x, radius=self.radius, per_vertex_color=self._c, index_count=n)
 
     def _draw_surfaces(self, arrays) -> None:
-        from icemelt.surface import surfaces_by_kind
 
         meshes = surfaces_by_kind(arrays, self.scene.spacing, self.scene.surface.grid_spacing,
                                   kinds=tuple(_SURFACE_COLORS))
@@ -291,7 +292,6 @@ class Viewer:
     def run_offscreen(self, frames: int, out_dir) -> List[Path]:
         """Draw frame 0 and ``frames`` simulated frames offscreen into
         ``out_dir/view_NNNNN.png`` (NNNNN = simulation frame); returns the files."""
-        from icemelt.render.frames import write_png
 
         out = Path(out_dir)
         written = []

@@ -18,6 +18,16 @@ import numpy as np
 
 from icemelt.export.errors import ExportError
 from icemelt.io.atomic import named_errors
+from icemelt.sim.builder import object_mesh
+from icemelt.export.usd import import_pxr
+from icemelt.export.vtk_series import import_vtk
+from icemelt.export.usd import SKY_FILE, USD_FILE
+from icemelt.export.vtk_series import PVD_FILE, series_files
+from icemelt.render.frames import SURFACE_KINDS
+from icemelt.render.rerender import load_run
+from icemelt.surface import surfaces_by_kind
+from icemelt.export.usd import UsdStageWriter
+from icemelt.export.vtk_series import VtkSeriesWriter
 
 log = logging.getLogger(__name__)
 
@@ -28,7 +38,6 @@ INTEROP_FORMATS = ("usd", "vtk")
 def solid_meshes(loaded) -> List[Tuple[str, object]]:
     """(name, trimesh.Trimesh in world coordinates, m) of every solid object; the name
     is the object's ``name`` or ``object<index>``."""
-    from icemelt.sim.builder import object_mesh
 
     out = []
     for i, (obj, path) in enumerate(zip(loaded.scene.objects, loaded.mesh_paths())):
@@ -45,11 +54,9 @@ def check_formats(formats: Iterable[str]) -> List[str]:
     if bad:
         raise ExportError(f"unknown export format {bad[0]!r}; choose {', '.join(INTEROP_FORMATS)}")
     if "usd" in formats:
-        from icemelt.export.usd import import_pxr
 
         import_pxr()
     if "vtk" in formats:
-        from icemelt.export.vtk_series import import_vtk
 
         import_vtk()
     return formats
@@ -79,12 +86,10 @@ class InteropExports:
 
     def _open(self) -> None:
         if "usd" in self.formats and self.usd is None:
-            from icemelt.export.usd import UsdStageWriter
 
             self.usd = UsdStageWriter(self.root, self.loaded, solid_meshes(self.loaded),
                                       resume_frame=self.resume_frame)
         if "vtk" in self.formats and self.vtk is None:
-            from icemelt.export.vtk_series import VtkSeriesWriter
 
             self.vtk = VtkSeriesWriter(self.root, self.loaded.scene.time.fps,
                                        resume_frame=self.resume_frame)
@@ -108,8 +113,6 @@ class InteropExports:
 def remove_stale(run_root) -> int:
     """Delete the USD stage, sky texture, .pvd and vtk/NNNNN.vtp of an earlier run;
     returns how many files went."""
-    from icemelt.export.usd import SKY_FILE, USD_FILE
-    from icemelt.export.vtk_series import PVD_FILE, series_files
 
     root = Path(run_root)
     files = [root / USD_FILE, root / SKY_FILE, root / PVD_FILE] + [p for _, p in series_files(root)]
@@ -144,22 +147,17 @@ def export_run(run_root, formats: Sequence[str]) -> ExportResult:
     """Write ``formats`` (usd, vtk) for a finished run from its particles/NNNNN.npz
     and scene.yaml, without simulating; earlier files of these formats are replaced.
     Needs a running Taichi for usd (surfaces)."""
-    from icemelt.render.frames import SURFACE_KINDS
-    from icemelt.render.rerender import load_run
 
     formats = check_formats(formats)
     loaded, frames = load_run(run_root)
     exports = InteropExports(loaded, run_root, formats)
-    surfaces_by_kind = None
-    if exports.needs_surfaces:
-        from icemelt.surface import surfaces_by_kind
     scene = loaded.scene
     no_body = False
     for frame, npz in frames:
         arrays = _read_frame(npz)
         no_body = no_body or "body" not in arrays
         surfaces = None
-        if surfaces_by_kind is not None:
+        if exports.needs_surfaces:
             surfaces = surfaces_by_kind(arrays, scene.spacing, scene.surface.grid_spacing,
                                         kinds=SURFACE_KINDS)
         exports.write(frame, arrays, surfaces)

@@ -37,6 +37,10 @@ from typing import Dict, Iterable, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from icemelt.export.errors import ExportError
+from icemelt.core.state import KIND_NAMES
+from icemelt.render.pathtracer.camera import camera_frame
+from icemelt.render.pathtracer.sky import procedural_sky
+import trimesh
 
 log = logging.getLogger(__name__)
 
@@ -168,7 +172,7 @@ class UsdStageWriter:
     # ---------------------------------------------------------------- static
 
     def _write_static(self, solids) -> None:
-        UsdGeom, Gf = self.UsdGeom, self.Gf
+        UsdGeom = self.UsdGeom
         stage = self.stage
         UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
         UsdGeom.SetStageMetersPerUnit(stage, 1.0)
@@ -207,12 +211,10 @@ class UsdStageWriter:
         self._lights()
 
     def _kind_names(self):
-        from icemelt.core.state import KIND_NAMES
 
         return self.Vt.StringArray(list(KIND_NAMES))
 
     def _ground_mesh(self):
-        import trimesh
 
         lo = np.asarray(self.scene.domain.lo, np.float64)
         hi = np.asarray(self.scene.domain.hi, np.float64)
@@ -260,7 +262,6 @@ class UsdStageWriter:
         self.UsdShade.MaterialBindingAPI.Apply(prim).Bind(material)
 
     def _camera(self) -> None:
-        from icemelt.render.pathtracer.camera import camera_frame
 
         r = self.scene.render
         cf = camera_frame(r.camera, r.resolution, self.scene.domain.lo, self.scene.domain.hi)
@@ -299,7 +300,6 @@ class UsdStageWriter:
             dome.CreateIntensityAttr(float(sky.intensity))
             return
         if sky.type == "procedural":
-            from icemelt.render.pathtracer.sky import procedural_sky
 
             tex = write_hdr(self.root / SKY_FILE, procedural_sky(sky))
             dome.CreateTextureFileAttr(self.Sdf.AssetPath("./" + tex.name))

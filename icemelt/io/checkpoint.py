@@ -16,6 +16,7 @@ from typing import Dict, Mapping
 import numpy as np
 
 from icemelt.io.atomic import atomic_write
+from icemelt.core.state import KIND_NAMES
 
 log = logging.getLogger(__name__)
 
@@ -90,7 +91,6 @@ def validate_state(data: Mapping) -> str:
     """What is wrong with a checkpoint's arrays (name -> numpy array), or "" when they
     can be loaded: shapes (N, 3) / (N,) alike, integer kinds 0..3 and indices, finite
     floats, non-negative masses, frame and steps >= 0, time >= 0, dt > 0."""
-    from icemelt.core.state import KIND_NAMES
 
     n = None
     for name, (tail, kind, lowest) in _PER_PARTICLE.items():

@@ -22,6 +22,8 @@ from pathlib import Path
 from typing import Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from icemelt.io.run_dir import LOG_FILE, RunDirError, read_log
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +64,6 @@ def _multi(records, key: str) -> Dict[str, Tuple[List[float], List[float]]]:
 
 
 def _save(fig, path: Path) -> Path:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
@@ -76,7 +77,6 @@ def _save(fig, path: Path) -> Path:
 
 
 def _figure(title: str, ylabel: str):
-    from matplotlib.figure import Figure
 
     fig = Figure(figsize=(SIZE_PX[0] / DPI, SIZE_PX[1] / DPI), dpi=DPI, layout="constrained")
     ax = fig.add_subplot()

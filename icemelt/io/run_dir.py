@@ -30,6 +30,7 @@ import numpy as np
 
 from icemelt.io.checkpoint import CHECKPOINT_FILE
 from icemelt.io.particles import without_walls, write_npz, write_ply
+import yaml
 
 log = logging.getLogger(__name__)
 
@@ -238,7 +239,6 @@ def read_scene_data(run_root) -> Dict:
     """The run's scene.yaml as plain data (the resolved scene icemelt run wrote), for
     tools that read a run without building it (plots, melt measures); raises
     RunDirError (one line) when it is missing or unreadable."""
-    import yaml
 
     path = Path(run_root) / SCENE_FILE
     if not path.is_file():

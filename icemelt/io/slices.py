@@ -24,6 +24,13 @@ import numpy as np
 
 from icemelt.io.run_dir import PARTICLES_DIR, SCENE_FILE, RunDirError, read_scene_data
 from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_NAMES
+from icemelt.io.plots import DPI, SIZE_PX
+from icemelt.io.plots import PLOTS_DIR, _save
+from matplotlib.colors import Normalize, TwoSlopeNorm
+from matplotlib import colormaps
+from matplotlib.cm import ScalarMappable
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
 log = logging.getLogger(__name__)
 
@@ -101,7 +108,6 @@ def bin_slice(x: np.ndarray, kind: np.ndarray, temperature: np.ndarray, axis: in
 def temperature_norm(vmin: float, vmax: float, vcenter: Optional[float] = None):
     """The colour scale: ``vmin`` .. ``vmax`` (degC) onto 0 .. 1, linear on either side of
     ``vcenter`` (at 0.5; default the midpoint, one straight line)."""
-    from matplotlib.colors import Normalize, TwoSlopeNorm
 
     vmax = max(vmax, vmin + 1e-6)
     if vcenter is None or not vmin < vcenter < vmax:
@@ -112,7 +118,6 @@ def temperature_norm(vmin: float, vmax: float, vcenter: Optional[float] = None):
 def slice_rgb(s: AirSlice, norm) -> np.ndarray:
     """(nv, nu, 3) float RGB of a slice, row 0 at the bottom: air through COLORMAP with
     ``norm`` (:func:`temperature_norm`), other kinds in KIND_RGB, empty cells grey-white."""
-    from matplotlib import colormaps
 
     cmap = colormaps[COLORMAP]
     rgb = np.full(s.kind.shape + (3,), EMPTY_RGB)
@@ -127,11 +132,7 @@ def slice_figure(s: AirSlice, vmin: float, vmax: float, title: str,
                  vcenter: Optional[float] = None):
     """A matplotlib Figure of the slice (cells as an image in data coordinates, m) with a
     colour bar of the air's temperature (:func:`temperature_norm`); returns (figure, axes)."""
-    from matplotlib.cm import ScalarMappable
-    from matplotlib.figure import Figure
-    from matplotlib.patches import Patch
 
-    from icemelt.io.plots import DPI, SIZE_PX
 
     fig = Figure(figsize=(SIZE_PX[0] / DPI, SIZE_PX[1] / DPI), dpi=DPI, layout="constrained")
     ax = fig.add_subplot()
@@ -196,7 +197,6 @@ def plot_air_slices(run_root, frames: Optional[Sequence[int]] = None, axis: str 
     ``frames`` (default: DEFAULT_SLICES spread over the run) on the plane ``axis = at``
     (default: through the centre of the ice of the first particle file). Returns the
     files written; none when the run wrote no npz particle files."""
-    from icemelt.io.plots import PLOTS_DIR, _save
 
     root = Path(run_root)
     if axis not in AXES:

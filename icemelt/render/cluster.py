@@ -24,6 +24,9 @@ from typing import Callable, List, Optional, Sequence
 from icemelt.render.frames import (FRAMES_DIR, FrameRenderer, RenderError, frame_png,
                                    output_folder, write_png)
 from icemelt.render.rerender import RerenderResult, load_run, read_particle_file, run_video
+from icemelt.sim.builder import object_meshes
+from icemelt import runtime
+import socket
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +59,6 @@ def _ray():
 def _check_reachable(address: str) -> None:
     """Raise RenderError at once when nothing listens at a ``ray://HOST:PORT`` address
     (Ray Client itself waits 30 s and more before it gives up)."""
-    import socket
 
     host, _, port = address[len("ray://"):].rpartition(":")
     try:
@@ -99,7 +101,6 @@ class FrameWorker:
 
     def __init__(self, loaded, mode: str, spp: Optional[int], resolution, meshes,
                  arch: str = "cpu", threads: int = 1):
-        from icemelt import runtime
 
         self.info = runtime.init(arch, threads=threads)
         self.renderer = FrameRenderer(loaded, mode, spp=spp, resolution=resolution, meshes=meshes)
@@ -111,7 +112,6 @@ class FrameWorker:
     def close(self) -> None:
         """Stop Taichi, writing the worker's compiled kernels to the offline cache of
         its node (an actor is killed afterwards, which runs no exit hooks)."""
-        from icemelt import runtime
 
         self.renderer = None
         runtime.shutdown()
@@ -141,7 +141,6 @@ def render_on_cluster(run_root, address: Optional[str] = None, *, mode: Optional
     scene = loaded.scene
     if mode is None:
         mode = scene.render.mode if scene.render.mode != "none" else "path"
-    from icemelt.sim.builder import object_meshes
 
     meshes = object_meshes(loaded)
     own = not ray.is_initialized()

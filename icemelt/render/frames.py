@@ -21,6 +21,19 @@ from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+from icemelt.scene.render_schema import Render
+from icemelt.surface import surfaces_by_kind
+from icemelt.io.meshes import mesh_path, write_mesh
+from icemelt.sim.builder import object_meshes
+from icemelt.sim.limits import PATH_TRACER_BYTES, PIXEL_BYTES, available_memory_bytes, gib
+from icemelt.render.pathtracer.tracer import PathTracer
+from icemelt.render.pathtracer.sky import SkyError
+from icemelt.render.raster import Rasterizer
+from icemelt import runtime
+from icemelt.render.denoise import Denoiser, DenoiseUnavailable
+import imageio.v3 as iio
+import imageio.v2 as iio2
+from pydantic import ValidationError
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +73,6 @@ def frame_png(run_root, frame: int) -> Path:
 
 def write_png(path, rgb8: np.ndarray) -> Path:
     """Write an (h, w, 3) uint8 picture as PNG, through a temporary file and a rename."""
-    import imageio.v3 as iio
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -79,8 +91,6 @@ def write_video(pngs: Sequence[Path], path, fps: float) -> Path:
 
     Odd widths or heights are padded by one black pixel (yuv420p needs even sizes).
     """
-    import imageio.v2 as iio2
-    import imageio.v3 as iio
 
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.mp4")
@@ -128,7 +138,6 @@ def remove_stale_outputs(run_root) -> int:
 def full_quality_args() -> str:
     """``icemelt render`` flags for final pictures: the render section's default
     resolution and samples (a scene's own values are often preview settings)."""
-    from icemelt.scene.render_schema import Render
 
     fields = Render.model_fields
     w, h = fields["resolution"].default
@@ -139,19 +148,12 @@ def full_quality_args() -> str:
 
 
 def _surfaces_api():
-    try:
-        from icemelt.surface import surfaces_by_kind
-    except ImportError as err:
-        raise RenderError("path-traced frames and mesh export need icemelt.surface "
-                          f"(marching cubes), which cannot be imported: {err}") from None
+    """The marching cubes of :mod:`icemelt.surface` (surfaces of every kind)."""
     return surfaces_by_kind
 
 
 def _mesh_io():
-    try:
-        from icemelt.io.meshes import mesh_path, write_mesh
-    except ImportError as err:
-        raise RenderError(f"mesh export needs icemelt.io.meshes, which cannot be imported: {err}") from None
+    """(mesh_path, write_mesh) of :mod:`icemelt.io.meshes`."""
     return mesh_path, write_mesh
 
 
@@ -165,7 +167,6 @@ def static_meshes(loaded, meshes: Optional[Sequence] = None) -> List[Tuple[objec
     coordinates (solids do not move, so they are built once per run). ``meshes``: the
     objects' world meshes as the model builder loaded them (loaded here if None)."""
     if meshes is None:
-        from icemelt.sim.builder import object_meshes
 
         meshes = object_meshes(loaded)
     return [(m, "solid") for obj, m in zip(loaded.scene.objects, meshes) if obj.kind == "solid"]
@@ -181,7 +182,6 @@ def with_overrides(render, spp: Optional[int] = None,
         upd["resolution"] = tuple(int(v) for v in resolution)
     if not upd:
         return render
-    from pydantic import ValidationError
 
     try:
         return type(render).model_validate({**render.model_dump(), **upd})
@@ -195,7 +195,6 @@ def check_picture_memory(resolution: Sequence[int], mode: str) -> int:
     """Host bytes the pictures of ``resolution`` (w, h) need in ``mode``; raises
     RenderError before anything is allocated when that is more than 90 % of the memory
     the system has available. Samples per pixel need no memory (they accumulate)."""
-    from icemelt.sim.limits import PATH_TRACER_BYTES, PIXEL_BYTES, available_memory_bytes, gib
 
     w, h = (int(v) for v in resolution)
     need = (PIXEL_BYTES * w * h + PATH_TRACER_BYTES if mode == "path"
@@ -234,8 +233,6 @@ class FrameRenderer:
         self._oidn = None
         self.last_times: Dict[str, float] = {}
         if mode == "path":
-            from icemelt.render.pathtracer.tracer import PathTracer
-            from icemelt.render.pathtracer.sky import SkyError
 
             self._surfaces_by_kind = _surfaces_api()
             try:
@@ -248,7 +245,6 @@ class FrameRenderer:
             if self.denoised:
                 self._start_denoiser()
         else:
-            from icemelt.render.raster import Rasterizer
 
             r = self.settings.raster
             radius = r.particle_radius if r.particle_radius is not None else 0.5 * self.scene.spacing
@@ -286,7 +282,6 @@ class FrameRenderer:
         hdr = self.tracer.render()
         t3 = time.perf_counter()
         if self.denoised:
-            from icemelt.render.denoise import DenoiseUnavailable
 
             try:
                 hdr = self._oidn(hdr, *self.tracer.features())
@@ -303,8 +298,6 @@ class FrameRenderer:
         """The OIDN filters for ``render.denoise``; when OIDN cannot be had (pyoidn
         fails to import, no device), the pictures are made without denoising
         (``denoised`` False, recorded in log.jsonl) after one warning."""
-        from icemelt import runtime
-        from icemelt.render.denoise import Denoiser, DenoiseUnavailable
 
         info = runtime.current()
         try:

@@ -11,6 +11,9 @@ import numpy as np
 
 from icemelt.render.frames import (FRAMES_DIR, VIDEO_FILE, FrameRenderer, RenderError,
                                    frame_png, output_folder, write_png, write_video)
+from icemelt.io import RunDirError
+from icemelt.scene import SceneError, load_scene
+from icemelt.core.state import KIND_NAMES
 
 log = logging.getLogger(__name__)
 
@@ -38,8 +41,6 @@ def run_frames(run_root) -> List[Tuple[int, Path]]:
 def load_run(run_root):
     """The run's LoadedScene and its (frame, npz path) list; raises RunDirError when
     ``run_root`` is not a run folder (no scene.yaml, or no particles/NNNNN.npz)."""
-    from icemelt.io import RunDirError
-    from icemelt.scene import SceneError, load_scene
 
     root = Path(run_root)
     if not root.is_dir():
@@ -61,7 +62,6 @@ def load_run(run_root):
 def read_particle_file(path) -> Dict[str, np.ndarray]:
     """x (N, 3), kind (N,) and obj (N,) of a particle file; raises RenderError naming
     the file when it is truncated, not an npz archive or holds other arrays."""
-    from icemelt.core.state import KIND_NAMES
 
     try:
         with np.load(path, allow_pickle=False) as d:

@@ -36,6 +36,7 @@ from icemelt.rigid.contact import (contact_force, face_contact_force, face_norma
 from icemelt.rigid.integrate import advance_orientation, angular_velocity, quat_to_matrix
 from icemelt.rigid.pieces import LIVE_BODIES
 from icemelt.core.state import KIND_ICE, KIND_SOLID
+import numpy as np
 
 ContactAcc = ti.types.struct(f=ti.math.vec3, v=ti.math.vec3, u=ti.math.vec3, r=ti.math.vec3,
                              arm=ti.math.vec3, w=ti.f32, inv=ti.f32, b=ti.i32, dt=ti.f32)
@@ -270,7 +271,6 @@ class BodyMotion:
     def contact_forces(self):
         """Mean contact force on each live body over the last fluid step (N), numpy (B, 3),
         in the order of ``bodies()``."""
-        import numpy as np
 
         J = self.impulse.to_numpy()[self.mass.to_numpy() > 0]
         return J / self.last_dt if self.last_dt > 0 else np.zeros_like(J)

@@ -27,6 +27,7 @@ from icemelt import __version__
 from icemelt.scene.errors import (SceneError, _child, _kind_of, _one_line, _validation_error,
                                   format_loc)  # noqa: F401  (format_loc: re-exported)
 from icemelt.scene.schema import MAX_NAME, Scene
+import dataclasses
 
 log = logging.getLogger(__name__)
 
@@ -266,7 +267,6 @@ def with_overrides(loaded: LoadedScene, updates: dict, *, source: str = "command
     """``loaded`` with ``updates`` ({"section.key": value}) written into its scene and the
     result validated like the file; raises :class:`SceneError` naming ``source`` and the
     key (e.g. ``command line: time.frames: ...``). None values are left out."""
-    import dataclasses
 
     updates = {k: v for k, v in updates.items() if v is not None}
     if not updates:

@@ -45,6 +45,10 @@ from icemelt.core.state import (FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR,
 from icemelt.core.terms import TermContext
 from icemelt.thermal.heat import ThermalParams
 from icemelt.core.timestep import step_limits
+from icemelt.geometry.meshio import load_mesh
+from icemelt.geometry.primitives import primitive_mesh, transform_mesh
+from icemelt.geometry.voxelize import voxelize
+from icemelt.scene.load import SceneError
 
 log = logging.getLogger(__name__)
 
@@ -131,8 +135,6 @@ class Model:
 
 def object_mesh(obj, mesh_path: Optional[Path]):
     """The object's triangle mesh in world coordinates (trimesh.Trimesh)."""
-    from icemelt.geometry.meshio import load_mesh
-    from icemelt.geometry.primitives import primitive_mesh, transform_mesh
 
     mesh = load_mesh(mesh_path) if obj.mesh is not None else primitive_mesh(obj.primitive)
     return transform_mesh(mesh, obj.scale, obj.rotation, obj.position)
@@ -185,7 +187,6 @@ class ModelBuilder:
         Returns the estimated bytes; raises SceneError (one line, naming the file) when
         the estimate exceeds 90% of the memory the system has available.
         """
-        from icemelt.scene.load import SceneError
 
         scene = self.scene
         file = str(self.loaded.path)
@@ -307,7 +308,6 @@ def build_particles(loaded, mass_volume: float, wall_layers: int, meshes=None) -
     air_fill_id = len(names)
     names.append("air")
 
-    from icemelt.geometry.voxelize import voxelize
 
     sources = []  # (priority, obj id, idx, kind, velocity, temperature, flags)
     for i, o in enumerate(scene.objects):

@@ -11,6 +11,8 @@ import math
 import numpy as np
 
 from icemelt.core import state
+from icemelt.scene.errors import SceneError
+from icemelt.surface.field import SUPPORT, grid_spacing_for
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +39,6 @@ def gib(n_bytes: int) -> str:
 def voxelize_bytes(scene, meshes, file: str) -> int:
     """Most host memory voxelizing one of ``meshes`` (world meshes, m) takes (bytes);
     raises SceneError for an object too large for the voxelizer at the spacing."""
-    from icemelt.scene.errors import SceneError
 
     most = 0
     for i, mesh in enumerate(meshes):
@@ -54,8 +55,6 @@ def surface_bytes(scene, file: str) -> int:
     """Host memory of one frame's marching-cubes grid over the whole domain (bytes); 0
     when the run makes no surfaces (no path tracing, no mesh or USD export). Raises
     SceneError when the grid cannot be made at all (too many nodes)."""
-    from icemelt.scene.errors import SceneError
-    from icemelt.surface.field import SUPPORT, grid_spacing_for
 
     if scene.render.mode != "path" and not set(scene.output.export) & {"mesh-ply", "obj", "usd"}:
         return 0

@@ -139,7 +139,6 @@ class WCSPH:
 
     def _make_tasks(self):
         h = self.params.h
-        kappa = self.params.kappa
         P = self.P
 
         @ti.func

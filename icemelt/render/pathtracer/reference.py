@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
+import trimesh
 
 SCENES = ("sphere", "cube", "sphere_water", "cube_water", "furnace")
 EYE = (0.0, 1.4, 4.5)
@@ -57,7 +58,6 @@ def to_z_up(p) -> np.ndarray:
 
 
 def _sphere(radius: float, centre):
-    import trimesh
 
     m = trimesh.creation.icosphere(SPHERE_SUBDIVISIONS, radius=radius)
     m.apply_translation(centre)
@@ -65,7 +65,6 @@ def _sphere(radius: float, centre):
 
 
 def _box(lo, hi):
-    import trimesh
 
     m = trimesh.creation.box(np.subtract(hi, lo))
     m.apply_translation(np.add(lo, hi) / 2.0)
@@ -73,7 +72,6 @@ def _box(lo, hi):
 
 
 def _ground():
-    import trimesh
 
     h = GROUND_HALF
     v = np.array([[-h, 0.0, -h], [h, 0.0, -h], [h, 0.0, h], [-h, 0.0, h]])
@@ -135,7 +133,6 @@ def meshes(name: str, plane: bool = True) -> List[Tuple[object, str]]:
 
     The ground and the furnace sphere are icemelt ``solid`` objects (the scene's
     solid material is set to their albedo by :func:`render_settings`)."""
-    import trimesh
 
     out = []
     for s in shapes(name):

@@ -19,6 +19,7 @@ import numpy as np
 import taichi as ti
 
 from icemelt.render.pathtracer.tonemap import srgb_decode
+import imageio.v3 as iio
 
 PROCEDURAL_SIZE = (64, 128)  # rows, columns
 
@@ -95,7 +96,6 @@ def read_radiance_hdr(path) -> np.ndarray:
 
 def read_sky_image(path) -> np.ndarray:
     """(H, W, 3) float32 linear radiance from an image file; raises SkyError."""
-    import imageio.v3 as iio
 
     path = Path(path)
     if not path.is_file():
