@@ -22,18 +22,15 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, List, Optional
-from icemelt.io.checkpoint import CheckpointError
-from icemelt.sim.solver import Simulation
-from icemelt.render import FrameOutputs
+from icemelt import runtime
 from icemelt.export.interop import InteropExports
-from icemelt.io.checkpoint import write_checkpoint
 from icemelt.export.interop import remove_stale as remove_stale_exports
-from icemelt.render import remove_stale_outputs
+from icemelt.io import checkpoint, frame_record
+from icemelt.io.checkpoint import CheckpointError
+from icemelt.render import FrameOutputs, remove_stale_outputs
 from icemelt.render.frames import FRAMES_DIR
 from icemelt.scene import resolved_yaml
-from icemelt.io import frame_record
-from icemelt import runtime
-from icemelt.sim.solver import SimulationBlowUp
+from icemelt.sim.solver import Simulation, SimulationBlowUp
 
 log = logging.getLogger(__name__)
 
@@ -192,7 +189,7 @@ class Run:
                 t_out = time.perf_counter()
                 self._write_outputs(0, arrays)
                 self.output_wall += time.perf_counter() - t_out
-            write_checkpoint(rd.checkpoint, sim.state_dict())
+            checkpoint.write_checkpoint(rd.checkpoint, sim.state_dict())
         w.checkpoint_frame = w.logged = sim.frame
         self._log = rd.open_log(append=self.resumed)
 
@@ -234,7 +231,7 @@ class Run:
         ckpt_every = self.scene.output.checkpoint_every
         stopping = stop is not None and stop.requested
         if sim.frame % ckpt_every == 0 or sim.frame == self.n_frames or stopping:
-            write_checkpoint(self.run_dir.checkpoint, sim.state_dict())
+            checkpoint.write_checkpoint(self.run_dir.checkpoint, sim.state_dict())
             self.written.checkpoint_frame = sim.frame
         self.output_wall += time.perf_counter() - t_out
         return steps

@@ -22,8 +22,6 @@ from pathlib import Path
 from typing import Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from icemelt.io.run_dir import LOG_FILE, RunDirError, read_log
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +62,9 @@ def _multi(records, key: str) -> Dict[str, Tuple[List[float], List[float]]]:
 
 
 def _save(fig, path: Path) -> Path:
+    # lazy: importing matplotlib writes ~/.config/matplotlib and, on a fresh
+    # machine, builds its font cache; only drawing a plot needs it
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
@@ -77,6 +78,7 @@ def _save(fig, path: Path) -> Path:
 
 
 def _figure(title: str, ylabel: str):
+    from matplotlib.figure import Figure  # lazy, as in _save
 
     fig = Figure(figsize=(SIZE_PX[0] / DPI, SIZE_PX[1] / DPI), dpi=DPI, layout="constrained")
     ax = fig.add_subplot()

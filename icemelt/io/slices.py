@@ -26,11 +26,6 @@ from icemelt.io.run_dir import PARTICLES_DIR, SCENE_FILE, RunDirError, read_scen
 from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_NAMES
 from icemelt.io.plots import DPI, SIZE_PX
 from icemelt.io.plots import PLOTS_DIR, _save
-from matplotlib.colors import Normalize, TwoSlopeNorm
-from matplotlib import colormaps
-from matplotlib.cm import ScalarMappable
-from matplotlib.figure import Figure
-from matplotlib.patches import Patch
 
 log = logging.getLogger(__name__)
 
@@ -108,6 +103,9 @@ def bin_slice(x: np.ndarray, kind: np.ndarray, temperature: np.ndarray, axis: in
 def temperature_norm(vmin: float, vmax: float, vcenter: Optional[float] = None):
     """The colour scale: ``vmin`` .. ``vmax`` (degC) onto 0 .. 1, linear on either side of
     ``vcenter`` (at 0.5; default the midpoint, one straight line)."""
+    # lazy: importing matplotlib writes ~/.config/matplotlib and, on a fresh
+    # machine, builds its font cache; only drawing a plot needs it
+    from matplotlib.colors import Normalize, TwoSlopeNorm
 
     vmax = max(vmax, vmin + 1e-6)
     if vcenter is None or not vmin < vcenter < vmax:
@@ -118,6 +116,7 @@ def temperature_norm(vmin: float, vmax: float, vcenter: Optional[float] = None):
 def slice_rgb(s: AirSlice, norm) -> np.ndarray:
     """(nv, nu, 3) float RGB of a slice, row 0 at the bottom: air through COLORMAP with
     ``norm`` (:func:`temperature_norm`), other kinds in KIND_RGB, empty cells grey-white."""
+    from matplotlib import colormaps  # lazy (above)
 
     cmap = colormaps[COLORMAP]
     rgb = np.full(s.kind.shape + (3,), EMPTY_RGB)
@@ -132,6 +131,9 @@ def slice_figure(s: AirSlice, vmin: float, vmax: float, title: str,
                  vcenter: Optional[float] = None):
     """A matplotlib Figure of the slice (cells as an image in data coordinates, m) with a
     colour bar of the air's temperature (:func:`temperature_norm`); returns (figure, axes)."""
+    from matplotlib.cm import ScalarMappable  # lazy (above)
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
 
 
     fig = Figure(figsize=(SIZE_PX[0] / DPI, SIZE_PX[1] / DPI), dpi=DPI, layout="constrained")

@@ -20,19 +20,21 @@ import time
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
-import numpy as np
-from icemelt.scene.render_schema import Render
-from icemelt.surface import surfaces_by_kind
-from icemelt.io.meshes import mesh_path, write_mesh
-from icemelt.sim.builder import object_meshes
-from icemelt.sim.limits import PATH_TRACER_BYTES, PIXEL_BYTES, available_memory_bytes, gib
-from icemelt.render.pathtracer.tracer import PathTracer
-from icemelt.render.pathtracer.sky import SkyError
-from icemelt.render.raster import Rasterizer
-from icemelt import runtime
-from icemelt.render.denoise import Denoiser, DenoiseUnavailable
-import imageio.v3 as iio
 import imageio.v2 as iio2
+import imageio.v3 as iio
+import numpy as np
+
+from icemelt import runtime
+from icemelt.io.meshes import mesh_path, write_mesh
+from icemelt.render.denoise import Denoiser, DenoiseUnavailable
+from icemelt.render.pathtracer.sky import SkyError
+from icemelt.render.pathtracer.tracer import PathTracer
+from icemelt.render.raster import Rasterizer
+from icemelt.scene.render_schema import Render
+from icemelt.sim import limits
+from icemelt.sim.builder import object_meshes
+from icemelt.sim.limits import PATH_TRACER_BYTES, PIXEL_BYTES, gib
+from icemelt.surface import surfaces_by_kind
 from pydantic import ValidationError
 
 log = logging.getLogger(__name__)
@@ -199,7 +201,7 @@ def check_picture_memory(resolution: Sequence[int], mode: str) -> int:
     w, h = (int(v) for v in resolution)
     need = (PIXEL_BYTES * w * h + PATH_TRACER_BYTES if mode == "path"
             else RASTER_PIXEL_BYTES * w * h)
-    have = available_memory_bytes()
+    have = limits.available_memory_bytes()
     if have and need > 0.9 * have:
         raise RenderError(f"a {w} x {h} picture needs about {gib(need)} GiB to render ({mode}), "
                           f"but only {have / 2**30:.1f} GiB is available; use a smaller "
