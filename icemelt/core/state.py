@@ -1,7 +1,8 @@
 """Particle fields: one struct-of-arrays owner, allocated once when a scene is built.
 
-Three groups (after Warp's Model/State split):
-  * ``model``   per-particle constants that travel with the particle when arrays are
+Three groups (after Warp's Model/State split; here ``attrs``, as ``model`` names the
+built scene, :class:`icemelt.sim.builder.Model`):
+  * ``attrs``   per-particle constants that travel with the particle when arrays are
                 reordered: mass m (kg, the mass in the momentum equation), kind
                 (KIND_*; changes only when ice melts or water freezes), obj (scene
                 object index, -1 for domain walls), flags (FLAG_*), body (rigid
@@ -9,8 +10,9 @@ Three groups (after Warp's Model/State split):
                 or a body splits), r0 (m, vec3, offset from the body's centre of
                 mass in the body frame; meaningful only when body >= 0);
   * ``state``   per-particle dynamic values, also reordered: x (m), v (m/s),
-                h (J/kg, specific enthalpy; 0 = ice at the melting point),
-                T (degC, follows from h and kind), tc (s, how long an air particle
+                enthalpy (J/kg, specific enthalpy; 0 = ice at the melting point; ``h``
+                in particle files and checkpoints), T (degC, follows from the
+                enthalpy and kind), contact_age (s, ``tc`` in files; how long an air particle
                 has been in contact with other kinds: the interface model of
                 :mod:`icemelt.thermal.heat`; 0 for every other particle);
   * ``scratch`` recomputed every step, never reordered: rho (kg/m^3), p (Pa),
@@ -35,11 +37,12 @@ KIND_BY_NAME = {n: k for k, n in enumerate(KIND_NAMES)}
 FLAG_FIXED_T = 1
 FLAG_INSULATED = 2
 
-ModelT = ti.types.struct(m=ti.f32, kind=ti.i32, obj=ti.i32, flags=ti.i32, body=ti.i32,
+AttrsT = ti.types.struct(m=ti.f32, kind=ti.i32, obj=ti.i32, flags=ti.i32, body=ti.i32,
                          r0=ti.math.vec3)
-StateT = ti.types.struct(x=ti.math.vec3, v=ti.math.vec3, h=ti.f32, T=ti.f32, tc=ti.f32)
+StateT = ti.types.struct(x=ti.math.vec3, v=ti.math.vec3, enthalpy=ti.f32, T=ti.f32,
+                         contact_age=ti.f32)
 
-#: Bytes per particle: model + state, their sort scratch, scratch fields, grid
+#: Bytes per particle: attrs + state, their sort scratch, scratch fields, grid
 #: key/slot, the boundary flag and a neighbour list of MAX_NEIGHBORS (64) entries.
 #: Rigid ice adds two i32 labels per particle (connected components).
 BYTES_PER_PARTICLE = 2 * 32 + 2 * 36 + (4 + 4 + 4 + 12 + 8) + 8 + 4 + 4 * 65 + 8
@@ -94,9 +97,9 @@ class Particles:
         if n == 0:
             raise ValueError("a simulation needs at least one particle")
         self.n = n
-        self.model = ModelT.field(shape=n, layout=ti.Layout.SOA)
+        self.attrs = AttrsT.field(shape=n, layout=ti.Layout.SOA)
         self.state = StateT.field(shape=n, layout=ti.Layout.SOA)
-        self._model_tmp = ModelT.field(shape=n, layout=ti.Layout.SOA)
+        self._attrs_tmp = AttrsT.field(shape=n, layout=ti.Layout.SOA)
         self._state_tmp = StateT.field(shape=n, layout=ti.Layout.SOA)
         self.rho = ti.field(ti.f32, n)
         self.p = ti.field(ti.f32, n)
@@ -109,27 +112,27 @@ class Particles:
     def load(self, arrays: ParticleArrays) -> None:
         self.state.x.from_numpy(np.ascontiguousarray(arrays.x, dtype=np.float32))
         self.state.v.from_numpy(np.ascontiguousarray(arrays.v, dtype=np.float32))
-        self.model.m.from_numpy(np.ascontiguousarray(arrays.m, dtype=np.float32))
-        self.model.kind.from_numpy(np.ascontiguousarray(arrays.kind, dtype=np.int32))
-        self.model.obj.from_numpy(np.ascontiguousarray(arrays.obj, dtype=np.int32))
-        self.model.flags.from_numpy(np.ascontiguousarray(arrays.flags, dtype=np.int32))
-        self.model.body.from_numpy(np.ascontiguousarray(arrays.body, dtype=np.int32))
-        self.model.r0.from_numpy(np.zeros((arrays.n, 3), np.float32))
-        self.state.h.from_numpy(np.ascontiguousarray(arrays.h, dtype=np.float32))
+        self.attrs.m.from_numpy(np.ascontiguousarray(arrays.m, dtype=np.float32))
+        self.attrs.kind.from_numpy(np.ascontiguousarray(arrays.kind, dtype=np.int32))
+        self.attrs.obj.from_numpy(np.ascontiguousarray(arrays.obj, dtype=np.int32))
+        self.attrs.flags.from_numpy(np.ascontiguousarray(arrays.flags, dtype=np.int32))
+        self.attrs.body.from_numpy(np.ascontiguousarray(arrays.body, dtype=np.int32))
+        self.attrs.r0.from_numpy(np.zeros((arrays.n, 3), np.float32))
+        self.state.enthalpy.from_numpy(np.ascontiguousarray(arrays.h, dtype=np.float32))
         self.state.T.from_numpy(np.ascontiguousarray(arrays.T, dtype=np.float32))
-        self.state.tc.from_numpy(np.ascontiguousarray(arrays.tc, dtype=np.float32))
+        self.state.contact_age.from_numpy(np.ascontiguousarray(arrays.tc, dtype=np.float32))
 
     @property
     def reordered(self):
         """(fields, scratch) pairs for :meth:`NeighborGrid.reorder`."""
-        return (self.model, self.state), (self._model_tmp, self._state_tmp)
+        return (self.attrs, self.state), (self._attrs_tmp, self._state_tmp)
 
     def to_numpy(self) -> dict:
         """Copy of every particle field as numpy arrays (for output, not per step)."""
         return {
             "x": self.state.x.to_numpy(), "v": self.state.v.to_numpy(),
-            "m": self.model.m.to_numpy(), "kind": self.model.kind.to_numpy(),
-            "obj": self.model.obj.to_numpy(), "rho": self.rho.to_numpy(),
-            "p": self.p.to_numpy(), "h": self.state.h.to_numpy(), "T": self.state.T.to_numpy(),
-            "flags": self.model.flags.to_numpy(), "body": self.model.body.to_numpy(),
+            "m": self.attrs.m.to_numpy(), "kind": self.attrs.kind.to_numpy(),
+            "obj": self.attrs.obj.to_numpy(), "rho": self.rho.to_numpy(),
+            "p": self.p.to_numpy(), "h": self.state.enthalpy.to_numpy(), "T": self.state.T.to_numpy(),
+            "flags": self.attrs.flags.to_numpy(), "body": self.attrs.body.to_numpy(),
         }

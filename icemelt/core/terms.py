@@ -73,8 +73,8 @@ class Term:
             cls.params_of = classmethod(lambda c, scene, ctx: True)
 
     def __init__(self, pass_, params):
-        """The term of ``pass_`` (its particles ``P``) with frozen ``params``."""
-        self.P = pass_.P
+        """The term of ``pass_`` (its ``particles``) with frozen ``params``."""
+        self.particles = pass_.particles
         self.params = params
 
     #: short name: the scene section, log and time-step limit name

@@ -62,12 +62,12 @@ class RigidBodies(BodyMotion):
     particles that can be ice (see the module docstring)."""
 
     def __init__(self, particles, grid, params: RigidParams, n_ice: int, guard):
-        self.P = particles
+        self.particles = particles
         self.grid = grid
         self.params = params
         self.guard = guard
         n = particles.n
-        first = int(particles.model.body.to_numpy().max(initial=-1)) + 1
+        first = int(particles.attrs.body.to_numpy().max(initial=-1)) + 1
         self.capacity = cap = max(1, 2 * int(n_ice) + first) + 1
         self.orphan = cap - 1   # refrozen ice that touches no body, at a piece search
         self.next_id = first
@@ -102,7 +102,7 @@ class RigidBodies(BodyMotion):
         self._make_tasks()
 
     def _make_tasks(self):
-        P = self.P
+        particles = self.particles
         d = self.params.diameter
         reach2 = 3.0 * d * d  # a face contact needs |r| < sqrt(3) d (gap and two tents < d)
         link2 = (1.5 * d) ** 2
@@ -110,7 +110,7 @@ class RigidBodies(BodyMotion):
 
         @ti.func
         def mark_task(i, j, r_vec, r2, acc: ti.template()):
-            kind_j = P.model.kind[j]
+            kind_j = particles.attrs.kind[j]
             if kind_j == KIND_SOLID:
                 acc.touch = 1
                 if r2 < reach2:
@@ -119,20 +119,20 @@ class RigidBodies(BodyMotion):
                     # accumulator, lost the whole accumulator through SPIR-V (lavapipe)
                     self.stamp[j] = acc.stamp
             elif kind_j == KIND_ICE:
-                if P.model.body[j] != acc.b:
+                if particles.attrs.body[j] != acc.b:
                     acc.touch = 1
                 elif r2 > 0.0:
-                    acc.occupied |= face_bit(acc.r0 - P.model.r0[j], d)   # in the body frame
+                    acc.occupied |= face_bit(acc.r0 - particles.attrs.r0[j], d)   # in the body frame
 
         @ti.func
         def faces_task(i, j, r_vec, r2, acc: ti.template()):
-            if r2 > 0.0 and P.model.kind[j] == KIND_SOLID:
+            if r2 > 0.0 and particles.attrs.kind[j] == KIND_SOLID:
                 acc |= face_bit(r_vec, d)
 
         @ti.func
         def join_task(i, j, r_vec, r2, acc: ti.template()):
-            b_j = P.model.body[j]
-            if r2 < link2 and b_j >= 0 and b_j != orphan and P.model.kind[j] == KIND_ICE:
+            b_j = particles.attrs.body[j]
+            if r2 < link2 and b_j >= 0 and b_j != orphan and particles.attrs.kind[j] == KIND_ICE:
                 if b_j < acc:
                     acc += b_j - acc
 
@@ -148,19 +148,19 @@ class RigidBodies(BodyMotion):
         """Particles that are no longer ice leave their body (they keep x and v)."""
         self.counter[DETACHED] = 0
         for i in range(n):
-            if self.P.model.body[i] >= 0 and self.P.model.kind[i] != KIND_ICE:
-                self.P.model.body[i] = -1
+            if self.particles.attrs.body[i] >= 0 and self.particles.attrs.kind[i] != KIND_ICE:
+                self.particles.attrs.body[i] = -1
                 self.counter[DETACHED] += 1
 
     @ti.kernel
     def _join_frozen(self, n: ti.i32):
         """Refrozen ice (ice outside bodies) joins the body it touches, if any."""
         for i in range(n):
-            if self.P.model.kind[i] == KIND_ICE and self.P.model.body[i] < 0:
+            if self.particles.attrs.kind[i] == KIND_ICE and self.particles.attrs.body[i] < 0:
                 b = self.capacity
-                self.grid.for_each_neighbor(i, self.P.state.x, self._join_task, b)
+                self.grid.for_each_neighbor(i, self.particles.state.x, self._join_task, b)
                 if b < self.capacity:
-                    self.P.model.body[i] = b
+                    self.particles.attrs.body[i] = b
                     self.counter[DETACHED] += 1   # topology changed: rebuild
 
     @ti.kernel
@@ -169,8 +169,8 @@ class RigidBodies(BodyMotion):
         pieces the piece search turns into new bodies."""
         orphan = ti.static(self.orphan)
         for i in range(n):
-            if self.P.model.kind[i] == KIND_ICE and self.P.model.body[i] < 0:
-                self.P.model.body[i] = orphan
+            if self.particles.attrs.kind[i] == KIND_ICE and self.particles.attrs.body[i] < 0:
+                self.particles.attrs.body[i] = orphan
 
     @ti.func
     def _rebuilding(self, force):
@@ -190,12 +190,12 @@ class RigidBodies(BodyMotion):
     @ti.kernel
     def _sum_mass(self, n: ti.i32, force: ti.i32):
         for i in range(n):
-            b = self.P.model.body[i]
+            b = self.particles.attrs.body[i]
             if b >= 0 and self._rebuilding(force):
-                m = self.P.model.m[i]
+                m = self.particles.attrs.m[i]
                 self.mass[b] += m
-                self._mx[b] += m * self.P.state.x[i]
-                self.lin[b] += m * self.P.state.v[i]
+                self._mx[b] += m * self.particles.state.x[i]
+                self.lin[b] += m * self.particles.state.v[i]
 
     @ti.kernel
     def _centres(self, force: ti.i32):
@@ -208,15 +208,15 @@ class RigidBodies(BodyMotion):
         s2 = ti.static(1e-3 * self.params.diameter ** 2)
         eye = ti.Matrix.identity(ti.f32, 3)
         for i in range(n):
-            b = self.P.model.body[i]
+            b = self.particles.attrs.body[i]
             if b >= 0 and self._rebuilding(force):
-                m = self.P.model.m[i]
-                r = self.P.state.x[i] - self.com[b]
+                m = self.particles.attrs.m[i]
+                r = self.particles.state.x[i] - self.com[b]
                 # the body keeps its orientation (a new piece its parent's), so the body
                 # frame stays the lattice of its particles (their faces, substeps.py)
                 r0 = quat_to_matrix(self.q[b]).transpose() @ r
-                self.P.model.r0[i] = r0
-                self.ang[b] += m * r.cross(self.P.state.v[i])
+                self.particles.attrs.r0[i] = r0
+                self.ang[b] += m * r.cross(self.particles.state.v[i])
                 self._inertia[b] += m * ((r0.dot(r0) + s2) * eye - r0.outer_product(r0))
 
     @ti.kernel
@@ -239,8 +239,8 @@ class RigidBodies(BodyMotion):
             label = self.pieces.label[i]
             if label >= 0:
                 new = self.pieces.new_id[label]
-                if new != self.P.model.body[i]:
-                    self.q[new] = self.q[self.P.model.body[i]]
+                if new != self.particles.attrs.body[i]:
+                    self.q[new] = self.q[self.particles.attrs.body[i]]
 
     def _rebuild(self, n: int, force: bool) -> None:
         """Mass, centre, inertia and momenta of every body from its particles, when
@@ -260,7 +260,7 @@ class RigidBodies(BodyMotion):
         carry), so indices stay unique across a resume."""
         if q is not None and np.shape(q) == (self.capacity, 4):
             self.q.from_numpy(np.asarray(q, np.float32))
-        carried = int(self.P.model.body.to_numpy().max(initial=-1)) + 1
+        carried = int(self.particles.attrs.body.to_numpy().max(initial=-1)) + 1
         self.next_id = max(int(next_id), carried)
         self._built = False
 
@@ -301,10 +301,10 @@ class RigidBodies(BodyMotion):
         self.n_near[None] = 0
         self.n_touching[None] = 0
         for i in range(n):
-            b = self.P.model.body[i]
+            b = self.particles.attrs.body[i]
             if b >= 0:
-                acc = MarkAcc(stamp=stamp, occupied=0, b=b, r0=self.P.model.r0[i], touch=0)
-                self.grid.for_each_neighbor(i, self.P.state.x, self._mark_task, acc)
+                acc = MarkAcc(stamp=stamp, occupied=0, b=b, r0=self.particles.attrs.r0[i], touch=0)
+                self.grid.for_each_neighbor(i, self.particles.state.x, self._mark_task, acc)
                 self.ice_exposed[i] = ~acc.occupied & 63
                 if acc.touch:
                     self.touching[ti.atomic_add(self.n_touching[None], 1)] = i
@@ -318,7 +318,7 @@ class RigidBodies(BodyMotion):
         for t in range(self.n_near[None]):
             j = self.near[t]
             occupied = 0
-            self.grid.scan(j, self.P.state.x, ti.static(1.25 * self.params.diameter),
+            self.grid.scan(j, self.particles.state.x, ti.static(1.25 * self.params.diameter),
                            self._faces_task, occupied)
             self.exposed[j] = ~occupied & 63
 

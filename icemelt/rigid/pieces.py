@@ -32,7 +32,7 @@ class Pieces:
     """Labelling scratch for ``n`` particles and ``capacity`` bodies."""
 
     def __init__(self, particles, grid, diameter: float, capacity: int):
-        self.P = particles
+        self.particles = particles
         self.grid = grid
         n = particles.n
         self.capacity = capacity
@@ -47,11 +47,11 @@ class Pieces:
         self.winner = ti.field(ti.i32, capacity)  # its root; it keeps the body index
         self.counter = ti.field(ti.i32, 8)        # slots above
         link2 = (1.5 * diameter) ** 2
-        P = self.P
+        particles = self.particles
 
         @ti.func
         def label_task(i, j, r_vec, r2, acc: ti.template()):
-            if r2 < link2 and P.model.body[j] == acc.b and P.model.kind[j] == KIND_ICE:
+            if r2 < link2 and particles.attrs.body[j] == acc.b and particles.attrs.kind[j] == KIND_ICE:
                 acc.l = ti.min(acc.l, self.label[j])
 
         self._label_task = label_task
@@ -60,7 +60,7 @@ class Pieces:
     def _label_init(self, n: ti.i32):
         for i in range(n):
             self.label[i] = -1
-            if self.P.model.body[i] >= 0:
+            if self.particles.attrs.body[i] >= 0:
                 self.label[i] = i
 
     @ti.kernel
@@ -70,8 +70,8 @@ class Pieces:
         for i in range(n):
             l0 = self.label[i]
             if l0 >= 0:
-                acc = LabelAcc(l=l0, b=self.P.model.body[i])
-                self.grid.for_each_neighbor(i, self.P.state.x, self._label_task, acc)
+                acc = LabelAcc(l=l0, b=self.particles.attrs.body[i])
+                self.grid.for_each_neighbor(i, self.particles.state.x, self._label_task, acc)
                 lj = self.label[acc.l]
                 if lj >= 0:
                     acc.l = ti.min(acc.l, lj)
@@ -100,19 +100,19 @@ class Pieces:
     def _largest(self, n: ti.i32):
         for i in range(n):
             if self.label[i] == i:
-                ti.atomic_max(self.best[self.P.model.body[i]], self.piece[i])
+                ti.atomic_max(self.best[self.particles.attrs.body[i]], self.piece[i])
 
     @ti.kernel
     def _winners(self, n: ti.i32):
         for i in range(n):
-            if self.label[i] == i and self.piece[i] == self.best[self.P.model.body[i]]:
-                ti.atomic_min(self.winner[self.P.model.body[i]], i)
+            if self.label[i] == i and self.piece[i] == self.best[self.particles.attrs.body[i]]:
+                ti.atomic_min(self.winner[self.particles.attrs.body[i]], i)
 
     @ti.func
     def _is_new_root(self, i):
         """1 when particle i roots a piece that does not keep its body's index."""
         new = 0
-        b = self.P.model.body[i]
+        b = self.particles.attrs.body[i]
         if self.label[i] == i and (self.winner[b] != i or b == ti.static(self.orphan)):
             new = 1
         return new
@@ -145,7 +145,7 @@ class Pieces:
         for i in range(n):
             if self.label[i] == i:
                 ti.atomic_add(self.counter[N_PIECES], 1)
-                b = self.P.model.body[i]
+                b = self.particles.attrs.body[i]
                 if self.winner[b] == i and b != ti.static(self.orphan):
                     self.new_id[i] = b
                 else:
@@ -156,7 +156,7 @@ class Pieces:
         """Every particle of a piece takes the piece's body index."""
         for i in range(n):
             if self.label[i] >= 0:
-                self.P.model.body[i] = self.new_id[self.label[i]]
+                self.particles.attrs.body[i] = self.new_id[self.label[i]]
 
     def find(self, n: int, next_id: int) -> None:
         """Label the pieces of every body and give them indices from ``next_id`` on;

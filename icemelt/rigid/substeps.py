@@ -73,7 +73,7 @@ class BodyMotion:
         self.last_dt = 0.0
 
     def _make_contact_task(self):
-        P = self.P
+        particles = self.particles
         d = self.params.diameter
         k = self.params.stiffness
         zeta = self.params.zeta
@@ -92,8 +92,8 @@ class BodyMotion:
 
         @ti.func
         def contact_task(i, j, r_vec, r2, acc: ti.template()):
-            kind_j = P.model.kind[j]
-            b_j = P.model.body[j]
+            kind_j = particles.attrs.kind[j]
+            b_j = particles.attrs.body[j]
             if kind_j == KIND_SOLID:
                 if r2 < reach2:
                     n_j = face_normal(r_vec, self.exposed[j])
@@ -109,9 +109,9 @@ class BodyMotion:
                 # another body: the faces of the particle of the higher body index, in
                 # that body's frame; both particles of the pair evaluate the same
                 # expression, so the forces are equal and opposite
-                v_j = P.state.v[j]
+                v_j = particles.state.v[j]
                 u_j = v_j + acc.dt * self.F_ext[b_j] / self.mass[b_j]
-                r_j = P.state.x[j] - self.com[b_j]
+                r_j = particles.state.x[j] - self.com[b_j]
                 sign = 1.0
                 R = self.R[b_j]
                 mask = self.ice_exposed[j]
@@ -167,11 +167,11 @@ class BodyMotion:
         forces pass); lists the particles of bodies."""
         self.n_members[None] = 0
         for i in range(n):
-            b = self.P.model.body[i]
+            b = self.particles.attrs.body[i]
             if b >= 0:
-                f = self.P.model.m[i] * self.P.a[i]
+                f = self.particles.attrs.m[i] * self.particles.a[i]
                 self.F_ext[b] += f
-                self.tau_ext[b] += (self.P.state.x[i] - self.com[b]).cross(f)
+                self.tau_ext[b] += (self.particles.state.x[i] - self.com[b]).cross(f)
                 self.members[ti.atomic_add(self.n_members[None], 1)] = i
 
     @ti.kernel
@@ -179,13 +179,13 @@ class BodyMotion:
         """Contact force and torque per body, contact weights and moment arms."""
         for t in range(self.n_touching[None]):
             i = self.touching[t]
-            b = self.P.model.body[i]
-            v = self.P.state.v[i]
+            b = self.particles.attrs.body[i]
+            v = self.particles.state.v[i]
             acc = ContactAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=v,
                              u=v + dt * self.F_ext[b] / self.mass[b],
-                             r=self.P.state.x[i] - self.com[b], arm=ti.Vector([0.0, 0.0, 0.0]),
+                             r=self.particles.state.x[i] - self.com[b], arm=ti.Vector([0.0, 0.0, 0.0]),
                              w=0.0, inv=self.inv_share[b], b=b, dt=dt)
-            self.grid.for_each_neighbor(i, self.P.state.x, self._contact_task, acc)
+            self.grid.for_each_neighbor(i, self.particles.state.x, self._contact_task, acc)
             if acc.w > 0.0:
                 self.F[b] += acc.f
                 self.tau[b] += acc.r.cross(acc.f)
@@ -233,12 +233,12 @@ class BodyMotion:
             i = self.touching[t]
             if last:
                 i = self.members[t]
-            b = self.P.model.body[i]
+            b = self.particles.attrs.body[i]
             c = self.com[b]
-            x = c + self.R[b] @ self.P.model.r0[i]
+            x = c + self.R[b] @ self.particles.attrs.r0[i]
             v = self.vel[b] + self.w[b].cross(x - c)
-            self.P.state.x[i] = x
-            self.P.state.v[i] = v
+            self.particles.state.x[i] = x
+            self.particles.state.v[i] = v
             if last:
                 bad = 0
                 out = 0

@@ -244,12 +244,12 @@ class Simulation:
         the rigid velocities, so the bodies' momenta are kept; body-frame offsets are
         recomputed in the bodies' orientations, ``body_q``, so the body frames stay the
         lattices of their particles)."""
-        P = self.particles
+        particles = self.particles
         return {
-            "x": P.state.x.to_numpy(), "v": P.state.v.to_numpy(), "h": P.state.h.to_numpy(),
-            "T": P.state.T.to_numpy(), "tc": P.state.tc.to_numpy(), "m": P.model.m.to_numpy(), "kind": P.model.kind.to_numpy(),
-            "obj": P.model.obj.to_numpy(), "flags": P.model.flags.to_numpy(),
-            "body": P.model.body.to_numpy(),
+            "x": particles.state.x.to_numpy(), "v": particles.state.v.to_numpy(), "h": particles.state.enthalpy.to_numpy(),
+            "T": particles.state.T.to_numpy(), "tc": particles.state.contact_age.to_numpy(), "m": particles.attrs.m.to_numpy(), "kind": particles.attrs.kind.to_numpy(),
+            "obj": particles.attrs.obj.to_numpy(), "flags": particles.attrs.flags.to_numpy(),
+            "body": particles.attrs.body.to_numpy(),
             "time": float(self.time), "frame": int(self.frame), "steps": int(self.steps),
             "dt": float(self.dt), "dt_limit": LIMIT_NAMES.index(self.dt_why),
             "initial_ice_mass": float(self.initial_ice_mass),
@@ -261,19 +261,19 @@ class Simulation:
         """Restore :meth:`state_dict` output into this simulation (same scene, same n)."""
         if len(d["x"]) != self.n:
             raise ValueError(f"checkpoint has {len(d['x'])} particles, the scene {self.n}")
-        P = self.particles
-        P.state.x.from_numpy(np.asarray(d["x"], np.float32))
-        P.state.v.from_numpy(np.asarray(d["v"], np.float32))
-        P.state.h.from_numpy(np.asarray(d["h"], np.float32))
-        P.state.T.from_numpy(np.asarray(d["T"], np.float32))
-        P.state.tc.from_numpy(np.asarray(d["tc"], np.float32) if "tc" in d
+        particles = self.particles
+        particles.state.x.from_numpy(np.asarray(d["x"], np.float32))
+        particles.state.v.from_numpy(np.asarray(d["v"], np.float32))
+        particles.state.enthalpy.from_numpy(np.asarray(d["h"], np.float32))
+        particles.state.T.from_numpy(np.asarray(d["T"], np.float32))
+        particles.state.contact_age.from_numpy(np.asarray(d["tc"], np.float32) if "tc" in d
                               else np.zeros(self.n, np.float32))
-        P.model.m.from_numpy(np.asarray(d["m"], np.float32))
-        P.model.kind.from_numpy(np.asarray(d["kind"], np.int32))
-        P.model.obj.from_numpy(np.asarray(d["obj"], np.int32))
-        P.model.flags.from_numpy(np.asarray(d["flags"], np.int32))
+        particles.attrs.m.from_numpy(np.asarray(d["m"], np.float32))
+        particles.attrs.kind.from_numpy(np.asarray(d["kind"], np.int32))
+        particles.attrs.obj.from_numpy(np.asarray(d["obj"], np.int32))
+        particles.attrs.flags.from_numpy(np.asarray(d["flags"], np.int32))
         if "body" in d:
-            P.model.body.from_numpy(np.asarray(d["body"], np.int32))
+            particles.attrs.body.from_numpy(np.asarray(d["body"], np.int32))
         if self.rigid is not None:
             # bodies follow from the particles' rigid velocities; new pieces continue
             # the body indices where the checkpointed run left them
@@ -291,7 +291,7 @@ class Simulation:
     def mean_neighbors(self) -> float:
         """Mean neighbour-list length of moving particles at the last step (j = i included)."""
         counts = self.grid.nbr_count.to_numpy()
-        kind = self.particles.model.kind.to_numpy()
+        kind = self.particles.attrs.kind.to_numpy()
         moving = (kind == KIND_WATER) | (kind == KIND_AIR)
         return float(counts[moving].mean()) if moving.any() else 0.0
 
@@ -303,12 +303,12 @@ class Simulation:
         else f32."""
         for blk in range(self._n_blocks):
             for i in range(blk * REDUCE_BLOCK, ti.min((blk + 1) * REDUCE_BLOCK, self.n)):
-                k = self.particles.model.kind[i]
-                if self.particles.model.obj[i] >= 0:
-                    m = ti.cast(self.particles.model.m[i] * self.materials.thermal_mass_factor[k],
+                k = self.particles.attrs.kind[i]
+                if self.particles.attrs.obj[i] >= 0:
+                    m = ti.cast(self.particles.attrs.m[i] * self.materials.thermal_mass_factor[k],
                                 self._acc_type)  # physical mass
                     v = self.particles.state.v[i]
-                    h = self.particles.state.h[i]
+                    h = self.particles.state.enthalpy[i]
                     self._reduce_out[blk, k, 0] += 1.0
                     self._reduce_out[blk, k, 1] += m
                     self._reduce_out[blk, k, 2] += 0.5 * m * ti.cast(v.dot(v), self._acc_type)

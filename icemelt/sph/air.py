@@ -92,7 +92,7 @@ class ReferenceWeight(Term, name="reference_weight", stage="forces",
         a = ti.Vector([0.0, 0.0, 0.0])
         if acc.kind == KIND_AIR:
             f_ref = ti.Vector(ti.static(self.gravity)) + ti.Vector(ti.static(self.up)) * ti.static(self.lift)
-            a = -(f_ref * (ti.static(self.rho_ref) / self.P.rho[i]))
+            a = -(f_ref * (ti.static(self.rho_ref) / self.particles.rho[i]))
         return a
 
 
@@ -117,5 +117,5 @@ class Buoyancy(Term, name="buoyancy", stage="forces",
         a = ti.Vector([0.0, 0.0, 0.0])
         if acc.kind == KIND_AIR:
             a = ti.Vector(ti.static(self.up)) * buoyancy_acceleration(
-                self.P.state.T[i], ti.static(self.sigma), ti.static(self.t_max))
+                self.particles.state.T[i], ti.static(self.sigma), ti.static(self.t_max))
         return a

@@ -37,9 +37,9 @@ class Pressure(Term, name="pressure", stage="forces", always=True,
 
     @ti.func
     def pair(self, i, j, r_vec, r2, acc: ti.template()):
-        acc.f += -(acc.p + self.P.p[j]) * acc.vol * acc.vol_j * acc.grad
+        acc.f += -(acc.p + self.particles.p[j]) * acc.vol * acc.vol_j * acc.grad
 
     @ti.func
     def ice_pair(self, i, j, r_vec, r2, acc: ti.template()):
         # the fluid -> ice half of the same pair: the same expression from the ice's side
-        acc.f += -(acc.p + self.P.p[j]) * acc.vol * acc.vol_j * acc.grad
+        acc.f += -(acc.p + self.particles.p[j]) * acc.vol * acc.vol_j * acc.grad

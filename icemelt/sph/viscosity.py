@@ -49,7 +49,7 @@ class Viscosity(Term, name="viscosity", stage="forces", always=True,
     def pair(self, i, j, r_vec, r2, acc: ti.template()):
         kind_j = acc.kind_j
         mu_j = self.mat.mu[kind_j]
-        v_j = self.P.state.v[j]
+        v_j = self.particles.state.v[j]
         if kind_j == KIND_SOLID or kind_j == KIND_ICE:
             mu_j = acc.mu        # no-slip wall: the fluid's own viscosity
             if ti.static(not self.rigid) or kind_j == KIND_SOLID:
@@ -62,5 +62,5 @@ class Viscosity(Term, name="viscosity", stage="forces", always=True,
         # the fluid -> ice half: the fluid's viscosity on both sides, as the fluid sees it
         mu_j = self.mat.mu[acc.kind_j]
         acc.f += pair_mean_viscous_force(mu_j, mu_j, acc.vol, acc.vol_j,
-                                         acc.v - self.P.state.v[j], r_vec, r2, acc.grad,
+                                         acc.v - self.particles.state.v[j], r_vec, r2, acc.grad,
                                          ti.static(self.h))

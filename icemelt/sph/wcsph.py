@@ -103,7 +103,7 @@ class WCSPH:
     """
 
     def __init__(self, particles, grid, params: SPHParams, materials, guard, heat=None):
-        self.P = particles
+        self.particles = particles
         self.heat = heat
         self._has_heat = heat is not None
         self.grid = grid
@@ -119,9 +119,9 @@ class WCSPH:
                    for c in (params.box_lo[2], params.box_hi[2])]
         self._top = max(sum(x * u for x, u in zip(cn, params.up)) for cn in corners)
         # eq. (6)'s lift on the reference air (m/s^2), part of its body force
-        self._b_ref = reference_lift(params)
+        self._reference_lift = reference_lift(params)
         # d p_h / d depth = rho_ref |g + b_ref up| (Pa/m); 0 where the lift outweighs g
-        self._p_ref_gradient = float(params.air_reference_density) * max(gnorm - self._b_ref, 0.0)
+        self._p_ref_gradient = float(params.air_reference_density) * max(gnorm - self._reference_lift, 0.0)
         # with candidate lists (a neighbour skin) the fluid lends its lists to the
         # particles without one, the domain walls, whose pressure pass then filters them
         # (:meth:`lends_list`); without, the density pass marks the walls it meets and
@@ -139,37 +139,37 @@ class WCSPH:
 
     def _make_tasks(self):
         h = self.params.h
-        P = self.P
+        particles = self.particles
 
         @ti.func
         def density_task(i, j, r_vec, r2, acc: ti.template()):
             # called for candidates beyond h too (grid.gather_masked): no branch on r
             acc += cubic_masked(r2, h)
             if ti.static(not self._lent_lists):   # else boundary_pressure reads lent lists
-                if not self._moves(P.model.kind[j]):   # rare in the bulk: well predicted
+                if not self._moves(particles.attrs.kind[j]):   # rare in the bulk: well predicted
                     if r2 < h * h:
                         self.active[j] = 1  # this boundary particle needs a pressure this step
 
         @ti.func
         def wall_pressure_task(i, j, r_vec, r2, acc: ti.template()):
-            if self._moves(P.model.kind[j]):
+            if self._moves(particles.attrs.kind[j]):
                 w = 0.0
                 if ti.static(self._lent_lists):
                     w = cubic_masked(r2, h)   # called for candidates beyond h too
                 else:
                     w = cubic(r2, h)
                 acc.w += w
-                acc.pw += P.p[j] * w
-                rho_j = P.rho[j]
-                if P.model.kind[j] == KIND_AIR:   # air's body force is g (1 - rho_ref / rho)
+                acc.pw += particles.p[j] * w
+                rho_j = particles.rho[j]
+                if particles.attrs.kind[j] == KIND_AIR:   # air's body force is g (1 - rho_ref / rho)
                     rho_j -= ti.static(self.params.air_reference_density)
                 acc.rw += (rho_j * w) * r_vec
                 if ti.static(self.params.buoyancy_sigma > 0.0):
-                    if P.model.kind[j] == KIND_AIR:  # eq. (6) is part of air's body force
-                        b = buoyancy_acceleration(P.state.T[j], self.params.buoyancy_sigma,
+                    if particles.attrs.kind[j] == KIND_AIR:  # eq. (6) is part of air's body force
+                        b = buoyancy_acceleration(particles.state.T[j], self.params.buoyancy_sigma,
                                                   self.params.buoyancy_t_max)
-                        b_rho = P.rho[j] * b - ti.static(
-                            self.params.air_reference_density * self._b_ref)
+                        b_rho = particles.rho[j] * b - ti.static(
+                            self.params.air_reference_density * self._reference_lift)
                         acc.bw += (b_rho * w) * r_vec.dot(ti.Vector(ti.static(self.params.up)))
 
         self._density_task = density_task
@@ -182,15 +182,15 @@ class WCSPH:
         ice half (rigid ice) walks only the moving fluid, with each term's ice_pair."""
         kappa = self.params.kappa
         h = self.params.h
-        P = self.P
+        particles = self.particles
         terms = [t for t in self.force_terms if type(t).pair is not Term.pair]
         ice_terms = [t for t in self.force_terms if hasattr(t, "ice_pair")]
 
         @ti.func
         def force_task(i, j, r_vec, r2, acc: ti.template()):
             if r2 > 0.0:
-                acc.kind_j = P.model.kind[j]
-                acc.vol_j = P.vol[j]
+                acc.kind_j = particles.attrs.kind[j]
+                acc.vol_j = particles.vol[j]
                 grad = kappa * cubic_grad(r_vec, ti.sqrt(r2), h)
                 if acc.kind_j == KIND_AIR:
                     grad *= acc.s_air   # heavy air on water (module docstring)
@@ -202,10 +202,10 @@ class WCSPH:
         def ice_force_task(i, j, r_vec, r2, acc: ti.template()):
             # the fluid -> ice half of force_task's boundary pair, with the signs of
             # r_vec and grad reversed, so the pair forces cancel (momentum conserved)
-            kind_j = P.model.kind[j]
+            kind_j = particles.attrs.kind[j]
             if r2 > 0.0 and self._moves(kind_j):
                 acc.kind_j = kind_j
-                acc.vol_j = P.vol[j]
+                acc.vol_j = particles.vol[j]
                 grad = kappa * cubic_grad(r_vec, ti.sqrt(r2), h)
                 if kind_j == KIND_AIR:
                     grad *= acc.s_air   # heavy air on ice (module docstring)
@@ -224,9 +224,9 @@ class WCSPH:
     def needs_list(self, i):
         """Whether particle i gathers a neighbour list in :meth:`density_pressure`, now
         or after a phase change (ice and water swap kinds, objects stay objects)."""
-        keep = self._moves(self.P.model.kind[i])
+        keep = self._moves(self.particles.attrs.kind[i])
         if ti.static(self.params.gather_static):
-            keep = keep or self.P.model.obj[i] >= 0
+            keep = keep or self.particles.attrs.obj[i] >= 0
         return keep
 
     @ti.func
@@ -238,9 +238,9 @@ class WCSPH:
         beyond the box's inner faces, so without list-less objects only the fluid within
         h + skin of a face lends (a fifth of the developed dam break's; lending from all
         of it took 3.4 ms per collect there)."""
-        lends = self._moves(self.P.model.kind[i])
+        lends = self._moves(self.particles.attrs.kind[i])
         if ti.static(not self.params.listless_objects):
-            x = self.P.state.x[i]
+            x = self.particles.state.x[i]
             reach = ti.static((self.grid.h + self.grid.skin) * (1.0 + 1e-5))
             lo = ti.Vector(ti.static(self.params.box_lo))
             hi = ti.Vector(ti.static(self.params.box_hi))
@@ -255,34 +255,34 @@ class WCSPH:
         for i in range(n):
             if ti.static(self._has_heat):
                 self.heat.prepare(i)
-            kind = self.P.model.kind[i]
+            kind = self.particles.attrs.kind[i]
             rho0 = self.mat.rho0[kind]
             if self._moves(kind):
                 delta = 0.0
-                self.grid.gather_masked(i, self.P.state.x, ti.static(self.params.h),
+                self.grid.gather_masked(i, self.particles.state.x, ti.static(self.params.h),
                                         self._density_task, delta)
                 delta *= ti.static(self.params.kappa)
-                rho = self.P.model.m[i] * delta
-                self.P.rho[i] = rho
-                self.P.vol[i] = 1.0 / delta
+                rho = self.particles.attrs.m[i] * delta
+                self.particles.rho[i] = rho
+                self.particles.vol[i] = 1.0 / delta
                 if kind == KIND_AIR:  # eq. (5) rest density, eq. (4) clipped pressure
-                    rho0 = air_rest_density(rho0, self.P.state.T[i], self.params.air_theta)
+                    rho0 = air_rest_density(rho0, self.particles.state.T[i], self.params.air_theta)
                     # the absolute pressure p_h + p' is clipped at zero (module docstring)
                     p_air = linear_eos(rho, rho0, ti.static(self.params.stiffness), False)
-                    depth = ti.static(self._top) - self.P.state.x[i].dot(up)
-                    self.P.p[i] = ti.max(p_air, -ti.static(self._p_ref_gradient) * ti.max(depth, 0.0))
+                    depth = ti.static(self._top) - self.particles.state.x[i].dot(up)
+                    self.particles.p[i] = ti.max(p_air, -ti.static(self._p_ref_gradient) * ti.max(depth, 0.0))
                 else:
-                    self.P.p[i] = linear_eos(rho, rho0, ti.static(self.params.stiffness),
+                    self.particles.p[i] = linear_eos(rho, rho0, ti.static(self.params.stiffness),
                                              ti.static(self.params.clamp_negative_pressure))
             else:
                 if ti.static(self.params.gather_static):
-                    if self.P.model.obj[i] >= 0:
+                    if self.particles.attrs.obj[i] >= 0:
                         unused = 0.0
-                        self.grid.gather_masked(i, self.P.state.x, ti.static(self.params.h),
+                        self.grid.gather_masked(i, self.particles.state.x, ti.static(self.params.h),
                                                 self._density_task, unused)
-                self.P.rho[i] = rho0
-                self.P.vol[i] = 1.0 * self.params.lattice_volume
-                self.P.p[i] = 0.0
+                self.particles.rho[i] = rho0
+                self.particles.vol[i] = 1.0 * self.params.lattice_volume
+                self.particles.p[i] = 0.0
 
     @ti.kernel
     def boundary_pressure(self, n: ti.i32):
@@ -299,23 +299,23 @@ class WCSPH:
         for i in range(n):
             todo = False
             if ti.static(self._lent_lists):   # a boundary particle with fluid candidates
-                todo = not self._moves(self.P.model.kind[i]) and self.grid.candidate_count(i) > 0
+                todo = not self._moves(self.particles.attrs.kind[i]) and self.grid.candidate_count(i) > 0
             else:
                 todo = self.active[i] != 0
             if todo:
                 acc = WallAcc(w=0.0, pw=0.0, rw=ti.Vector([0.0, 0.0, 0.0]), bw=0.0)
                 if ti.static(self._lent_lists):
-                    self.grid.for_each_candidate(i, self.P.state.x, self._wall_pressure_task, acc)
+                    self.grid.for_each_candidate(i, self.particles.state.x, self._wall_pressure_task, acc)
                 else:
                     self.active[i] = 0
-                    self.grid.scan(i, self.P.state.x, ti.static(self.params.h),
+                    self.grid.scan(i, self.particles.state.x, ti.static(self.params.h),
                                    self._wall_pressure_task, acc)
                 p = 0.0
                 if acc.w > 0.0:
                     p = (acc.pw + g.dot(acc.rw) + acc.bw) / acc.w
                     if ti.static(self.params.clamp_negative_pressure):
                         p = ti.max(p, 0.0)
-                self.P.p[i] = p
+                self.particles.p[i] = p
 
     @ti.kernel
     def forces(self, n: ti.i32):
@@ -326,27 +326,27 @@ class WCSPH:
         self.guard.reset(A2_FLUID)
         g = ti.Vector(ti.static(self.params.gravity))
         for i in range(n):
-            kind = self.P.model.kind[i]
+            kind = self.particles.attrs.kind[i]
             a = ti.Vector([0.0, 0.0, 0.0])
             if self._moves(kind):
                 s_air = 1.0
                 if kind != KIND_AIR:
                     s_air = ti.static(self.params.air_force_scale)
-                acc = self.ForceAcc(v=self.P.state.v[i], p=self.P.p[i], vol=self.P.vol[i],
+                acc = self.ForceAcc(v=self.particles.state.v[i], p=self.particles.p[i], vol=self.particles.vol[i],
                                     mu=self.mat.mu[kind], s_air=s_air, kind=kind)
-                self.grid.for_each_neighbor(i, self.P.state.x, self._force_task, acc)
-                a = acc.f / self.P.model.m[i] + g
+                self.grid.for_each_neighbor(i, self.particles.state.x, self._force_task, acc)
+                a = acc.f / self.particles.attrs.m[i] + g
                 for term in ti.static(self._accel_terms):
                     a += term.finish(i, acc)
                 self.guard.max_bits(A2_FLUID, a.dot(a))
             elif ti.static(self.params.rigid):
-                if kind == KIND_ICE and self.P.model.body[i] >= 0:
-                    acc = self.ForceAcc(v=self.P.state.v[i], p=self.P.p[i], vol=self.P.vol[i],
+                if kind == KIND_ICE and self.particles.attrs.body[i] >= 0:
+                    acc = self.ForceAcc(v=self.particles.state.v[i], p=self.particles.p[i], vol=self.particles.vol[i],
                                         mu=0.0, s_air=ti.static(self.params.air_force_scale),
                                         kind=kind)
-                    self.grid.for_each_neighbor(i, self.P.state.x, self._ice_force_task, acc)
-                    a = acc.f / self.P.model.m[i] + g
-            self.P.a[i] = a
+                    self.grid.for_each_neighbor(i, self.particles.state.x, self._ice_force_task, acc)
+                    a = acc.f / self.particles.attrs.m[i] + g
+            self.particles.a[i] = a
 
     @ti.kernel
     def integrate(self, n: ti.i32, dt: ti.f32):
@@ -365,9 +365,9 @@ class WCSPH:
         lo = ti.Vector(ti.static(self.params.box_lo))
         hi = ti.Vector(ti.static(self.params.box_hi))
         for i in range(n):
-            if self._moves(self.P.model.kind[i]):
-                v = self.P.state.v[i] + dt * self.P.a[i]
-                x = self.P.state.x[i] + dt * v
+            if self._moves(self.particles.attrs.kind[i]):
+                v = self.particles.state.v[i] + dt * self.particles.a[i]
+                x = self.particles.state.x[i] + dt * v
                 bad = 0
                 for d in ti.static(range(3)):
                     # exponent bits all set = inf or NaN; immune to fast-math folding
@@ -383,13 +383,13 @@ class WCSPH:
                         v[d] = ti.min(v[d], 0.0)
                 if bad:
                     self.guard.count(BAD_FLUID)
-                self.P.state.v[i] = v
-                self.P.state.x[i] = x
+                self.particles.state.v[i] = v
+                self.particles.state.x[i] = x
                 self.guard.max_bits(V2_FLUID, v.dot(v))
             # every particle but solids (which never move; rigid ice moves, and water
             # that froze keeps the displacement it had)
-            if ti.static(self.grid.max_candidates > 0) and self.P.model.kind[i] != KIND_SOLID:
-                d = self.grid.moved(i, self.P.state.x[i])
+            if ti.static(self.grid.max_candidates > 0) and self.particles.attrs.kind[i] != KIND_SOLID:
+                d = self.grid.moved(i, self.particles.state.x[i])
                 self.guard.max_bits(D2_MOVED, d.dot(d))
                 for c in ti.static(range(3)):
                     self.guard.max_bits(D_POS + c, ti.max(d[c], 0.0))

@@ -71,37 +71,37 @@ class Conduction(Term, name="conduction", stage="heat",
 
     @ti.func
     def start(self, i, acc: ti.template()):
-        acc.k = self.P.k_cond[i]
+        acc.k = self.particles.k_cond[i]
         acc.e = 1.0
         if ti.static(self.params.interface):
             if acc.kind == KIND_AIR:
-                acc.e = self.enhancement(self.P.state.tc[i], acc.dt)
+                acc.e = self.enhancement(self.particles.state.contact_age[i], acc.dt)
 
     @ti.func
     def pair(self, i, j, r_vec, r2, acc: ti.template()):
         if r2 > 0.0:
             k_i = acc.k
-            k_j = self.P.k_cond[j]
+            k_j = self.particles.k_cond[j]
             if ti.static(self.params.interface):
-                kind_j = self.P.model.kind[j]
+                kind_j = self.particles.attrs.kind[j]
                 if acc.kind == KIND_AIR and kind_j != KIND_AIR:
                     k_i *= acc.e
                     acc.touch = 1
                 elif kind_j == KIND_AIR and acc.kind != KIND_AIR:
-                    k_j *= self.enhancement(self.P.state.tc[j], acc.dt)
+                    k_j *= self.enhancement(self.particles.state.contact_age[j], acc.dt)
             k_ij = harmonic_mean(k_i, k_j)
             if k_ij > 0.0:
                 grad = cubic_grad(r_vec, ti.sqrt(r2), ti.static(self.h))
-                acc.q += pair_heat_flow(acc.vol, self.P.vol[j], k_ij, acc.T, self.P.state.T[j],
+                acc.q += pair_heat_flow(acc.vol, self.particles.vol[j], k_ij, acc.T, self.particles.state.T[j],
                                         lap_factor(r_vec, r2, grad, ti.static(self.h)))
 
     @ti.func
     def finish(self, i, acc: ti.template()):
         if ti.static(self.params.interface):
-            self.P.contact[i] = acc.touch
+            self.particles.contact[i] = acc.touch
         return acc.q
 
     @ti.func
     def idle(self, i):
         if ti.static(self.params.interface):
-            self.P.contact[i] = 0
+            self.particles.contact[i] = 0

@@ -29,7 +29,7 @@ class Emitters:
     """All emitters of a scene in small fields; ``apply`` is one pass over particles."""
 
     def __init__(self, particles, heat, materials, emitters, melting_point: float):
-        self.P = particles
+        self.particles = particles
         self.heat = heat
         self.mat = materials
         self.enabled = True
@@ -114,8 +114,8 @@ class Emitters:
         for e in range(self.n_em):
             self.vsum[e] = 0.0
         for i in range(n):
-            if self.P.model.kind[i] == KIND_AIR:
-                x = self.P.state.x[i]
+            if self.particles.attrs.kind[i] == KIND_AIR:
+                x = self.particles.state.x[i]
                 for e in ti.static(range(self.n_em)):
                     if self.mode[e] == MODE_POWER and self.active[e] and self._inside(e, x):
                         self.vsum[e] += self.heat.volume(i)
@@ -131,18 +131,18 @@ class Emitters:
     @ti.kernel
     def _apply(self, n: ti.i32, dt: ti.f32):
         for i in range(n):
-            if self.P.model.kind[i] == KIND_AIR:
-                x = self.P.state.x[i]
+            if self.particles.attrs.kind[i] == KIND_AIR:
+                x = self.particles.state.x[i]
                 for e in ti.static(range(self.n_em)):
                     if self.active[e] and self._inside(e, x):
                         w = ti.min(1.0, dt * self.inv_tau[e])
                         if self.mode[e] == MODE_TEMPERATURE:
-                            h = self.P.state.h[i]
-                            self.P.state.h[i] = h + (self.value[e] - h) * w
+                            h = self.particles.state.enthalpy[i]
+                            self.particles.state.enthalpy[i] = h + (self.value[e] - h) * w
                         else:
-                            m_th = self.P.model.m[i] * self.mat.thermal_mass_factor[KIND_AIR]
+                            m_th = self.particles.attrs.m[i] * self.mat.thermal_mass_factor[KIND_AIR]
                             share = self.heat.volume(i) / ti.max(self.vsum[e], 1e-30)
-                            self.P.state.h[i] += self.value[e] * share * dt / m_th
+                            self.particles.state.enthalpy[i] += self.value[e] * share * dt / m_th
                         if self.push[e]:
-                            v = self.P.state.v[i]
-                            self.P.state.v[i] = v + (self.vel[e] - v) * w
+                            v = self.particles.state.v[i]
+                            self.particles.state.v[i] = v + (self.vel[e] - v) * w

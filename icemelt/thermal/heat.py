@@ -88,7 +88,7 @@ class HeatSolver:
     (``heat.radiation``)."""
 
     def __init__(self, particles, grid, h: float, params: ThermalParams, materials, guard):
-        self.P = particles
+        self.particles = particles
         self.grid = grid
         self.h = float(h)
         self.params = params
@@ -111,11 +111,11 @@ class HeatSolver:
     @ti.func
     def volume(self, i):
         """Rest volume m / rho0 of particle i (m^3); air's follows eq. (5)."""
-        kind = self.P.model.kind[i]
+        kind = self.particles.attrs.kind[i]
         rho0 = self.mat.rho0[kind]
         if kind == KIND_AIR:
-            rho0 = air_rest_density(rho0, self.P.state.T[i], self.params.air_theta)
-        return self.P.model.m[i] / rho0
+            rho0 = air_rest_density(rho0, self.particles.state.T[i], self.params.air_theta)
+        return self.particles.attrs.m[i] / rho0
 
     @ti.func
     def prepare(self, i):
@@ -124,10 +124,10 @@ class HeatSolver:
         volume is the particle's SPH volume 1 / sum_j W_ij of the same pass (the
         lattice volume for boundaries): the volume it occupies, whatever its rest
         density (melt water held on the ice's lattice fills s^3, not m / rho_water)."""
-        k = self.mat.k[self.P.model.kind[i]]
-        if self.P.model.flags[i] & FLAG_INSULATED:
+        k = self.mat.k[self.particles.attrs.kind[i]]
+        if self.particles.attrs.flags[i] & FLAG_INSULATED:
             k = 0.0
-        self.P.k_cond[i] = k
+        self.particles.k_cond[i] = k
 
     @ti.kernel
     def conduct(self, n: ti.i32, dt: ti.f32):
@@ -137,18 +137,18 @@ class HeatSolver:
         for term in ti.static(self.terms):
             term.reset()
         for i in range(n):
-            flags = self.P.model.flags[i]
-            if self.P.model.obj[i] >= 0 and flags & (FLAG_FIXED_T | FLAG_INSULATED) == 0:
-                kind = self.P.model.kind[i]
-                acc = self.Acc(T=self.P.state.T[i], vol=self.P.vol[i], kind=kind, dt=dt)
+            flags = self.particles.attrs.flags[i]
+            if self.particles.attrs.obj[i] >= 0 and flags & (FLAG_FIXED_T | FLAG_INSULATED) == 0:
+                kind = self.particles.attrs.kind[i]
+                acc = self.Acc(T=self.particles.state.T[i], vol=self.particles.vol[i], kind=kind, dt=dt)
                 for term in ti.static(self.terms):
                     term.start(i, acc)
-                self.grid.for_each_neighbor(i, self.P.state.x, self._pair_task, acc)
+                self.grid.for_each_neighbor(i, self.particles.state.x, self._pair_task, acc)
                 q = 0.0
                 for term in ti.static(self.terms):
                     q += term.finish(i, acc)
-                m_th = self.P.model.m[i] * self.mat.thermal_mass_factor[kind]
-                self.P.state.h[i] += dt * q / m_th
+                m_th = self.particles.attrs.m[i] * self.mat.thermal_mass_factor[kind]
+                self.particles.state.enthalpy[i] += dt * q / m_th
             else:
                 for term in ti.static(self.terms):
                     term.idle(i)
@@ -159,17 +159,17 @@ class HeatSolver:
         contact age of air (interface model)."""
         for i in range(n):
             if ti.static(self.params.interface):
-                if self.P.model.kind[i] == KIND_AIR:
-                    self.P.state.tc[i] = (self.P.state.tc[i] + dt) if self.P.contact[i] else 0.0
-            if self.P.model.flags[i] & FLAG_FIXED_T == 0:
-                kind = self.P.model.kind[i]
-                h = self.P.state.h[i]
+                if self.particles.attrs.kind[i] == KIND_AIR:
+                    self.particles.state.contact_age[i] = (self.particles.state.contact_age[i] + dt) if self.particles.contact[i] else 0.0
+            if self.particles.attrs.flags[i] & FLAG_FIXED_T == 0:
+                kind = self.particles.attrs.kind[i]
+                h = self.particles.state.enthalpy[i]
                 if (ti.bit_cast(h, ti.i32) & 0x7F800000) == 0x7F800000:
                     self.guard.count_bad_enthalpy()
                 new = self.params.phase.next_kind(kind, h)
                 if new != kind:
-                    self.P.model.kind[i] = new
+                    self.particles.attrs.kind[i] = new
                     if new == KIND_ICE and ti.static(not self.params.rigid_ice):
-                        self.P.state.v[i] = ti.Vector([0.0, 0.0, 0.0])   # static ice
-                self.P.state.T[i] = self.params.phase.temperature(new, h, self.mat.c[KIND_ICE],
+                        self.particles.state.v[i] = ti.Vector([0.0, 0.0, 0.0])   # static ice
+                self.particles.state.T[i] = self.params.phase.temperature(new, h, self.mat.c[KIND_ICE],
                                                       self.mat.c[KIND_WATER], self.mat.c[new])

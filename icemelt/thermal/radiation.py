@@ -141,7 +141,7 @@ class Radiation(Term, name="radiation", stage="heat",
 
     def __init__(self, heat, params: RadiationParams):
         super().__init__(heat, params)
-        particles = heat.P
+        particles = heat.particles
         self.area = ti.field(ti.f32, particles.n)
         self.power = ti.field(ti.f32, ())
         self.eps = ti.field(ti.f32, len(KIND_NAMES))
@@ -164,17 +164,17 @@ class Radiation(Term, name="radiation", stage="heat",
     @ti.func
     def start(self, i, acc: ti.template()):
         if ti.static(self.params.rigid):
-            acc.rad_b = self.P.model.body[i]
-            acc.rad_r0 = self.P.model.r0[i]
+            acc.rad_b = self.particles.attrs.body[i]
+            acc.rad_r0 = self.particles.attrs.r0[i]
 
     @ti.func
     def pair(self, i, j, r_vec, r2, acc: ti.template()):
-        kind_j = self.P.model.kind[j]
+        kind_j = self.particles.attrs.kind[j]
         if acc.kind != KIND_AIR and kind_j != KIND_AIR and r2 > 0.0:
             rr = r_vec
             if ti.static(self.params.rigid):
-                if acc.rad_b >= 0 and self.P.model.body[j] == acc.rad_b:
-                    rr = acc.rad_r0 - self.P.model.r0[j]    # the body's own lattice
+                if acc.rad_b >= 0 and self.particles.attrs.body[j] == acc.rad_b:
+                    rr = acc.rad_r0 - self.particles.attrs.r0[j]    # the body's own lattice
                 if ti.static(bool(self.params.objects)):
                     acc.rad_nw -= cubic_grad(r_vec, ti.sqrt(r2), ti.static(self.params.h))
             d2 = rr.dot(rr)
@@ -271,7 +271,7 @@ class Radiation(Term, name="radiation", stage="heat",
                     n = acc.rad_n
                     if ti.static(self.params.rigid):
                         n = acc.rad_nw
-                    x = self.P.state.x[i]
+                    x = self.particles.state.x[i]
                     in_body = 0
                     if ti.static(self.params.rigid):
                         in_body = ti.select(acc.rad_b >= 0, 1, 0)

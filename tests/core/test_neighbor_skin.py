@@ -42,7 +42,7 @@ def test_lists_are_exact_every_step_and_the_grid_is_sorted_only_when_needed():
         density(n)
         snaps.append((sim.particles.state.x.to_numpy(), sim.grid.nbr.to_numpy(),
                       sim.grid.nbr_count.to_numpy(), sim.refreshes,
-                      sim.particles.model.kind.to_numpy()))
+                      sim.particles.attrs.kind.to_numpy()))
 
     sim.stage_density = density_and_snapshot
     rng = np.random.default_rng(0)
@@ -113,7 +113,7 @@ def test_wall_pressures_from_lent_lists_equal_brute_force():
         snaps.append((sim.particles.state.x.to_numpy().astype(np.float64),
                       sim.particles.p.to_numpy().astype(np.float64),
                       sim.particles.rho.to_numpy().astype(np.float64),
-                      sim.particles.model.kind.to_numpy(), sim.refreshes))
+                      sim.particles.attrs.kind.to_numpy(), sim.refreshes))
 
     sim.stage_boundary = boundary_and_snapshot
     for _ in range(80):
@@ -157,7 +157,7 @@ def test_flow_moving_together_keeps_its_lists():
             x = sim.particles.state.x.to_numpy()
             nbr = sim.grid.nbr.to_numpy().reshape(sim.n, -1)
             count = sim.grid.nbr_count.to_numpy()
-            water = np.nonzero(sim.particles.model.kind.to_numpy() == KIND_WATER)[0]
+            water = np.nonzero(sim.particles.attrs.kind.to_numpy() == KIND_WATER)[0]
             for i, (want, rim) in _brute_lists(x, h, water[::37]).items():
                 assert not (want ^ set(nbr[i, :count[i]].tolist())) - rim
     moved, per_step = 0.5 * sim.time, 0.5 * sim.dt

@@ -23,9 +23,9 @@ def _particles(x):
 
 def _gather_lists(x, lo, hi, cells_per_h):
     P = _particles(x)
-    n = P.n
+    n = particles.n
     G = NeighborGrid(lo, hi, H, n, cells_per_h=cells_per_h, max_neighbors=256)
-    G.build(P.state.x, n)
+    G.build(particles.state.x, n)
     fields, scratch = P.reordered
     G.reorder(fields, scratch, n)
     dens = ti.field(ti.f32, n)
@@ -38,11 +38,11 @@ def _gather_lists(x, lo, hi, cells_per_h):
     def gather_k():
         for i in range(n):
             c = 0.0
-            G.gather(i, P.state.x, H, count_task, c)
+            G.gather(i, particles.state.x, H, count_task, c)
             dens[i] = c
 
     gather_k()
-    order = P.model.obj.to_numpy()  # original index of each sorted particle
+    order = particles.attrs.obj.to_numpy()  # original index of each sorted particle
     counts = G.nbr_count.to_numpy()
     nbr = G.nbr.to_numpy().reshape(n, -1)
     lists = {}
@@ -97,20 +97,20 @@ def test_sort_is_a_permutation_into_cell_ranges():
     rng = np.random.default_rng(2)
     x = rng.uniform(0.0, 0.3, size=(4000, 3))
     P = _particles(x)
-    G = NeighborGrid([0, 0, 0], [0.3, 0.3, 0.3], H, P.n, cells_per_h=2, max_neighbors=0)
-    G.build(P.state.x, P.n)
+    G = NeighborGrid([0, 0, 0], [0.3, 0.3, 0.3], H, particles.n, cells_per_h=2, max_neighbors=0)
+    G.build(particles.state.x, particles.n)
     fields, scratch = P.reordered
-    G.reorder(fields, scratch, P.n)
-    order = P.model.obj.to_numpy()
-    assert np.array_equal(np.sort(order), np.arange(P.n))
-    xs = P.state.x.to_numpy()
+    G.reorder(fields, scratch, particles.n)
+    order = particles.attrs.obj.to_numpy()
+    assert np.array_equal(np.sort(order), np.arange(particles.n))
+    xs = particles.state.x.to_numpy()
     assert np.array_equal(xs, x.astype(np.float32)[order])
     start = G.cell_start.to_numpy()
-    assert np.all(np.diff(start) >= 0) and start[-1] == P.n
+    assert np.all(np.diff(start) >= 0) and start[-1] == particles.n
     # every sorted particle lies in the cell whose range holds it
     cell = np.clip(((xs - G.origin) / G.cell_size).astype(int), 0, np.array(G.dims) - 1)
     key = (cell[:, 2] * G.dims[1] + cell[:, 1]) * G.dims[0] + cell[:, 0]
-    idx = np.arange(P.n)
+    idx = np.arange(particles.n)
     assert np.all((start[key] <= idx) & (idx < start[key + 1]))
 
 
@@ -123,12 +123,12 @@ def _gather_kernel(G, P, task, masked_task):
 
     @ti.kernel
     def run(masked: ti.template(), out: ti.template()):
-        for i in range(P.n):
+        for i in range(particles.n):
             c = 0.0
             if ti.static(masked):
-                G.gather_masked(i, P.state.x, H, masked_task, c)
+                G.gather_masked(i, particles.state.x, H, masked_task, c)
             else:
-                G.gather(i, P.state.x, H, task, c)
+                G.gather(i, particles.state.x, H, task, c)
             out[i] = c
 
     return run
@@ -137,10 +137,10 @@ def _gather_kernel(G, P, task, masked_task):
 def _skin_grid(x, masked):
     """Particles at x, sorted into a grid with a skin, their candidates collected."""
     P = _particles(x)
-    n = P.n
+    n = particles.n
     G = NeighborGrid([0, 0, 0], [0.4, 0.4, 0.4], H, n, cells_per_h=2, max_neighbors=128,
                      skin=SKIN, max_candidates=256)
-    G.build(P.state.x, n)
+    G.build(particles.state.x, n)
     fields, scratch = P.reordered
     G.reorder(fields, scratch, n)
 
@@ -148,7 +148,7 @@ def _skin_grid(x, masked):
     def everyone(i):
         return True
 
-    G.collect(P.state.x, n, everyone)
+    G.collect(particles.state.x, n, everyone)
     dens = ti.field(ti.f32, n)
 
     @ti.func
@@ -163,7 +163,7 @@ def _skin_grid(x, masked):
 
     def lists():
         gather_k(masked, dens)
-        order = P.model.obj.to_numpy()
+        order = particles.attrs.obj.to_numpy()
         counts = G.nbr_count.to_numpy()
         nbr = G.nbr.to_numpy().reshape(n, -1)
         assert np.array_equal(dens.to_numpy(), counts.astype(np.float32))
@@ -183,13 +183,13 @@ def test_skin_lists_stay_exact_while_particles_move_less_than_half_the_skin(mask
     rng = np.random.default_rng(5)
     x0 = rng.uniform(0.02, 0.38, size=(2000, 3))
     P, G, lists = _skin_grid(x0, masked)
-    order = P.model.obj.to_numpy()
+    order = particles.attrs.obj.to_numpy()
     _compare(x0, lists())
     step = rng.normal(size=x0.shape)
     step *= (0.49 * SKIN * rng.uniform(0.5, 1.0, size=(len(x0), 1))
              / np.linalg.norm(step, axis=1, keepdims=True))
     x1 = x0 + step
-    P.state.x.from_numpy(x1[order].astype(np.float32))
+    particles.state.x.from_numpy(x1[order].astype(np.float32))
     got = lists()
     _compare(x1, got)
     # the motion changed the lists, so the test saw pairs that entered the support
@@ -198,10 +198,10 @@ def test_skin_lists_stay_exact_while_particles_move_less_than_half_the_skin(mask
 
     @ti.kernel
     def moved(out: ti.types.ndarray()):
-        for i in range(P.n):
-            out[i] = G.moved_sq(i, P.state.x[i])
+        for i in range(particles.n):
+            out[i] = G.moved_sq(i, particles.state.x[i])
 
-    d2 = np.zeros(P.n, np.float32)
+    d2 = np.zeros(particles.n, np.float32)
     moved(d2)
     assert np.allclose(np.sqrt(d2), np.linalg.norm(step[order], axis=1), rtol=1e-4, atol=1e-7)
 
@@ -217,25 +217,25 @@ def test_lent_lists_are_the_lenders_within_reach_sorted(push):
     # dense enough that lenders on both CPU threads append to the same lists
     x = rng.uniform(0.0, 0.4, size=(20000, 3))
     P = _particles(x)
-    n = P.n
+    n = particles.n
     G = NeighborGrid([0, 0, 0], [0.4, 0.4, 0.4], H, n, cells_per_h=2, max_neighbors=256,
                      skin=SKIN, max_candidates=768, push_lending=push)
-    G.build(P.state.x, n)
+    G.build(particles.state.x, n)
     fields, scratch = P.reordered
     G.reorder(fields, scratch, n)
 
     @ti.func
     def wanted(i):   # by the particle's identity (obj), not its sorted place
-        return P.model.obj[i] % 3 != 0
+        return particles.attrs.obj[i] % 3 != 0
 
     @ti.func
     def lends(i):
-        return P.model.obj[i] % 3 == 1
+        return particles.attrs.obj[i] % 3 == 1
 
-    G.collect(P.state.x, n, wanted, lends)
+    G.collect(particles.state.x, n, wanted, lends)
     assert G.overflow[None] == 0
-    ident = P.model.obj.to_numpy()
-    xs = P.state.x.to_numpy().astype(np.float64)
+    ident = particles.attrs.obj.to_numpy()
+    xs = particles.state.x.to_numpy().astype(np.float64)
     cand = G.cand.to_numpy().reshape(n, -1)
     count = G.cand_count.to_numpy()
     reach = H + SKIN
@@ -277,9 +277,9 @@ def test_masked_gather_matches_the_branching_one():
     rng = np.random.default_rng(6)
     x = rng.uniform(0.0, 0.4, size=(1500, 3))
     P = _particles(x)
-    n = P.n
+    n = particles.n
     G = NeighborGrid([0, 0, 0], [0.4, 0.4, 0.4], H, n, cells_per_h=2, max_neighbors=128)
-    G.build(P.state.x, n)
+    G.build(particles.state.x, n)
     fields, scratch = P.reordered
     G.reorder(fields, scratch, n)
     plain, masked = ti.field(ti.f32, n), ti.field(ti.f32, n)
@@ -327,8 +327,8 @@ def test_no_out_of_range_access_in_debug_mode(tmp_path):
         def k():
             for i in range(n):
                 c = 0
-                G.gather(i, P.state.x, 0.05, t, c)
-        G.build(P.state.x, n)
+                G.gather(i, particles.state.x, 0.05, t, c)
+        G.build(particles.state.x, n)
         f, s = P.reordered
         G.reorder(f, s, n)
         k()
@@ -343,9 +343,9 @@ def test_no_out_of_range_access_in_debug_mode(tmp_path):
         for push in (True, False):
             S = NeighborGrid([0, 0, 0], [0.4, 0.4, 0.4], 0.05, n, cells_per_h=2,
                              max_neighbors=16, skin=0.01, max_candidates=16, push_lending=push)
-            S.build(P.state.x, n)
+            S.build(particles.state.x, n)
             S.reorder(f, s, n)
-            S.collect(P.state.x, n, even, even)
+            S.collect(particles.state.x, n, even, even)
             ti.sync()
         print("OK")
     """)

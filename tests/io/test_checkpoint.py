@@ -129,7 +129,7 @@ def _inject_nan_after(monkeypatch, frame: int):
     def advance(self):
         if self.frame == frame:  # poison one velocity before the next frame's steps
             v = self.particles.state.v.to_numpy()
-            v[int(np.argmax(self.particles.model.kind.to_numpy() == 0))] = np.nan
+            v[int(np.argmax(self.particles.attrs.kind.to_numpy() == 0))] = np.nan
             self.particles.state.v.from_numpy(v)
         return real(self)
 

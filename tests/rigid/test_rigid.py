@@ -37,9 +37,9 @@ def _ice(sim):
 def _melt(sim, mask, steps):
     """Give the particles in ``mask`` just over their latent heat, then take ``steps``
     steps of 1e-4 s (they turn to water in the first)."""
-    h = sim.particles.state.h.to_numpy()
+    h = sim.particles.state.enthalpy.to_numpy()
     h[mask] = 1.01 * 334e3
-    sim.particles.state.h.from_numpy(h.astype(np.float32))
+    sim.particles.state.enthalpy.from_numpy(h.astype(np.float32))
     for _ in range(steps):
         sim.step(1e-4)
 
@@ -215,7 +215,7 @@ def test_melted_neck_splits_dumbbell_conserving_momentum():
     # one object: relabel the three boxes as one body (object 0)
     p = sim.particles.to_numpy()
     ice = p["kind"] == KIND_ICE
-    sim.particles.model.body.from_numpy(np.where(ice, 0, -1).astype(np.int32))
+    sim.particles.attrs.body.from_numpy(np.where(ice, 0, -1).astype(np.int32))
     c = p["x"][ice].mean(0)
     v = p["v"].copy()
     v[ice] = np.array([0.1, 0.05, 0.0]) + np.cross([0.0, 0.0, 1.0], p["x"][ice] - c)
@@ -314,7 +314,7 @@ def test_pieces_across_scan_blocks_get_ids_in_root_order():
     assert sim.n > 4 * SCAN_BLOCK
     sim.step(1e-4)
     p = sim.particles.to_numpy()
-    body = sim.particles.model.body.to_numpy()
+    body = sim.particles.attrs.body.to_numpy()
     ice = p["kind"] == KIND_ICE
     ids = sorted(sim.diagnostics()["body_ids"])
     assert ids == [0, 1, 2, 3]
@@ -328,9 +328,9 @@ def test_pieces_across_scan_blocks_get_ids_in_root_order():
 def _freeze(sim, mask):
     """Take the latent heat out of the water in ``mask`` (h just below 0: it has given
     it all up), so it freezes at the next step's phase change."""
-    h = sim.particles.state.h.to_numpy()
+    h = sim.particles.state.enthalpy.to_numpy()
     h[mask] = -100.0
-    sim.particles.state.h.from_numpy(h.astype(np.float32))
+    sim.particles.state.enthalpy.from_numpy(h.astype(np.float32))
 
 
 def test_refrozen_drop_becomes_a_body_and_falls_with_g():
@@ -379,8 +379,8 @@ def test_refrozen_water_joins_the_body_it_touches():
     sim.step(1e-4)
     d = sim.diagnostics()
     assert d["bodies"] == 1 and d["counts"]["water"] == 0
-    body = sim.particles.model.body.to_numpy()
-    assert (body[sim.particles.model.kind.to_numpy() == KIND_ICE] == 0).all()
+    body = sim.particles.attrs.body.to_numpy()
+    assert (body[sim.particles.attrs.kind.to_numpy() == KIND_ICE] == 0).all()
     m, _, lin, _ = sim.rigid.bodies()
     assert abs(m[0] / (m_ice + m_water) - 1.0) < 1e-5
     assert abs(lin[0][0] / (m_ice * 0.2) - 1.0) < 0.01, lin[0][0] / (m_ice * 0.2)

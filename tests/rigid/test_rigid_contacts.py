@@ -189,7 +189,7 @@ def test_turned_body_keeps_its_lattice_across_a_checkpoint():
                     gravity=(0.0, 0.0, 0.0))
 
     def exposed_faces(sim):
-        body = sim.particles.model.body.to_numpy()
+        body = sim.particles.attrs.body.to_numpy()
         mask = sim.rigid.ice_exposed.to_numpy()[body >= 0]
         return int(sum(bin(int(m)).count("1") for m in mask))
 
