@@ -59,7 +59,7 @@ def import_pxr():
     """The ``pxr`` modules (Usd, UsdGeom, UsdLux, UsdShade, Sdf, Gf, Vt); ExportError
     naming the pip extra when ``usd-core`` is not installed."""
     try:
-        from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, UsdShade, Vt
+        from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, UsdShade, Vt  # optional: the usd extra
     except ImportError:
         raise ExportError("--export usd needs Pixar's USD for Python: "
                           "pip install 'icemelt[usd]' (package usd-core)") from None

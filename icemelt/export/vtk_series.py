@@ -37,7 +37,7 @@ def import_vtk():
     """(vtkPoints, vtkPolyData, vtkCellArray, vtkXMLPolyDataWriter, numpy_support);
     ExportError naming the pip extra when ``vtk`` is not installed."""
     try:
-        from vtkmodules.util import numpy_support
+        from vtkmodules.util import numpy_support  # optional: the vtk extra
         from vtkmodules.vtkCommonCore import vtkPoints
         from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
         from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter

@@ -23,7 +23,7 @@ class DenoiseUnavailable(RuntimeError):
 
 def _pyoidn():
     try:
-        import pyoidn
+        import pyoidn  # optional at run time: without it the pictures are not denoised
     except ImportError as err:  # the package is a main dependency; this is a broken install
         raise DenoiseUnavailable(f"render.denoise needs pyoidn (pip install pyoidn): {err}") from None
     return pyoidn
@@ -34,7 +34,7 @@ def _cuda_torch(arch: Optional[str]):
     if arch != "cuda":
         return None
     try:
-        import torch
+        import torch  # optional: only to hand CUDA frames to the denoiser without a copy
     except ImportError:
         return None
     return torch if torch.cuda.is_available() else None
