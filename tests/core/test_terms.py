@@ -67,3 +67,23 @@ def test_a_term_limit_is_named_when_it_sets_dt():
                      terms=(("radiation", 0.5),))
     assert lim.limited_by() == "radiation"
     assert "radiation" in LIMIT_NAMES and LIMIT_NAMES.index("first step") == 5  # checkpoints keep the index
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading."""
+    import re
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def test_every_term_cites_its_source_and_its_docs_section_exists():
+    from pathlib import Path
+
+    from icemelt.sph.wcsph import FORCE_TERMS
+
+    root = Path(__file__).resolve().parents[2]
+    for cls in (*HEAT_TERMS, *FORCE_TERMS):
+        assert cls.name and cls.stage in ("heat", "forces") and cls.citation, cls
+        path, _, anchor = cls.docs.partition("#")
+        text = (root / path).read_text(encoding="utf-8")
+        anchors = {_slug(line.lstrip("#")) for line in text.splitlines() if line.startswith("#")}
+        assert anchor in anchors, (cls.name, anchor)
