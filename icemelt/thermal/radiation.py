@@ -22,8 +22,9 @@ condensed neighbours (the continuum-surface normal of Brackbill, Kothe & Zemach 
 A particle at the edge of a block (two open faces at right angles whose diagonal cells
 are open too) keeps both faces whole: its normal is tilted, but its surface is two flat
 faces, not a staircase (a particle with one open face is always read as part of a
-surface, whose normal then says how much of a staircase it is). On lattice shapes this gives a cube's area exactly and a
-sphere's to -4 % / +0.6 % at 4 / 10 spacings of radius (tests/thermal/test_radiation.py).
+surface, whose normal then says how much of a staircase it is). This gives a cube's
+area exactly and a sphere's to -1.7 % / -0.3 % at 5 / 8 spacings of radius
+(tests/thermal/test_radiation.py).
 Neighbours are read in the frame of the lattice the particle was made on: the body
 frame for particles of the same rigid body (their offsets r0), the world frame for
 every other neighbour (water, other objects; melt water has no lattice of its own).
@@ -37,8 +38,7 @@ horizon, Incropera & DeWitt, Table 13.1). A particle's area times view factor is
 sum of s^2 F over its open faces f, each seen from the face's centre half a spacing out
 (for a staircase the faces' projections add up to the surface's own), or A_i F with its
 world normal, seen from x_i, for a particle of a rigid body (whose faces are in the
-body's frame). The object emits eps_k sigma T_k^4 and
-reflects the room, so the particle gains eps_i sigma A_i F eps_k (T_k^4 - T_a^4) on top
+body's frame). The object emits eps_k sigma T_k^4 and reflects the room, so the particle gains eps_i sigma A_i F eps_k (T_k^4 - T_a^4) on top
 of the room's share; the objects fill at most the particle's whole view. No ray is
 traced: other ice between the object and i does not shade it. The room (walls, air)
 is the enclosure at T_a; air is transparent.
