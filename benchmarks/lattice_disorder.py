@@ -65,7 +65,7 @@ def main(argv=None) -> int:
         r = best_ms(refresh)
         d = best_ms(lambda: sim.sph.density_pressure(n))
         f = best_ms(lambda: sim.sph.forces(n))
-        moving = (particles.attrs.kind.to_numpy() == KIND_WATER) | (particles.attrs.kind.to_numpy() == KIND_AIR)
+        moving = (P.attrs.kind.to_numpy() == KIND_WATER) | (P.attrs.kind.to_numpy() == KIND_AIR)
         nb = sim.grid.nbr_count.to_numpy()[moving].mean()
         print(f"{label}: density {d:6.2f} ms  forces {f:6.2f} ms  sort + candidates {r:6.2f} ms  "
               f"({nb:.1f} neighbours)", flush=True)

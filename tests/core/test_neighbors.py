@@ -22,11 +22,11 @@ def _particles(x):
 
 
 def _gather_lists(x, lo, hi, cells_per_h):
-    P = _particles(x)
+    particles = _particles(x)
     n = particles.n
     G = NeighborGrid(lo, hi, H, n, cells_per_h=cells_per_h, max_neighbors=256)
     G.build(particles.state.x, n)
-    fields, scratch = P.reordered
+    fields, scratch = particles.reordered
     G.reorder(fields, scratch, n)
     dens = ti.field(ti.f32, n)
 
@@ -50,7 +50,7 @@ def _gather_lists(x, lo, hi, cells_per_h):
         lists[order[i]] = set(order[nbr[i, :counts[i]]].tolist())
     assert np.array_equal(dens.to_numpy(), counts.astype(np.float32))
     assert G.overflow[None] == 0
-    return P, G, order, lists
+    return particles, G, order, lists
 
 
 def _brute_force(x):
@@ -76,7 +76,7 @@ def _compare(x, lists):
 def test_random_particles_match_brute_force(cells_per_h):
     rng = np.random.default_rng(0)
     x = rng.uniform(0.0, 0.4, size=(1500, 3))
-    P, G, order, lists = _gather_lists(x, [0, 0, 0], [0.4, 0.4, 0.4], cells_per_h)
+    particles, G, order, lists = _gather_lists(x, [0, 0, 0], [0.4, 0.4, 0.4], cells_per_h)
     _compare(x, lists)
     assert np.mean([len(v) for v in lists.values()]) > 3
 
@@ -87,7 +87,7 @@ def test_clustered_and_out_of_box_particles():
     edges = rng.uniform(-0.02, 0.42, size=(300, 3))  # straddling and past the box walls
     corner = np.array([[0.0, 0.0, 0.0], [0.4, 0.4, 0.4], [-1.0, 0.2, 0.2], [5.0, 5.0, 5.0]])
     x = np.concatenate(blobs + [edges, corner])
-    P, G, order, lists = _gather_lists(x, [0, 0, 0], [0.4, 0.4, 0.4], 2)
+    particles, G, order, lists = _gather_lists(x, [0, 0, 0], [0.4, 0.4, 0.4], 2)
     _compare(x, lists)
     keys = G.key.to_numpy()
     assert keys.min() >= 0 and keys.max() < G.n_cells
@@ -96,10 +96,10 @@ def test_clustered_and_out_of_box_particles():
 def test_sort_is_a_permutation_into_cell_ranges():
     rng = np.random.default_rng(2)
     x = rng.uniform(0.0, 0.3, size=(4000, 3))
-    P = _particles(x)
+    particles = _particles(x)
     G = NeighborGrid([0, 0, 0], [0.3, 0.3, 0.3], H, particles.n, cells_per_h=2, max_neighbors=0)
     G.build(particles.state.x, particles.n)
-    fields, scratch = P.reordered
+    fields, scratch = particles.reordered
     G.reorder(fields, scratch, particles.n)
     order = particles.attrs.obj.to_numpy()
     assert np.array_equal(np.sort(order), np.arange(particles.n))
@@ -117,7 +117,7 @@ def test_sort_is_a_permutation_into_cell_ranges():
 SKIN = 0.3 * H
 
 
-def _gather_kernel(G, P, task, masked_task):
+def _gather_kernel(G, particles, task, masked_task):
     """Kernel run(masked, out): out[i] = the sum of ``task`` over i's neighbours found by
     G.gather, or of ``masked_task`` over its candidates by G.gather_masked; stores the lists."""
 
@@ -136,12 +136,12 @@ def _gather_kernel(G, P, task, masked_task):
 
 def _skin_grid(x, masked):
     """Particles at x, sorted into a grid with a skin, their candidates collected."""
-    P = _particles(x)
+    particles = _particles(x)
     n = particles.n
     G = NeighborGrid([0, 0, 0], [0.4, 0.4, 0.4], H, n, cells_per_h=2, max_neighbors=128,
                      skin=SKIN, max_candidates=256)
     G.build(particles.state.x, n)
-    fields, scratch = P.reordered
+    fields, scratch = particles.reordered
     G.reorder(fields, scratch, n)
 
     @ti.func
@@ -159,7 +159,7 @@ def _skin_grid(x, masked):
     def masked_count_task(i, j, r_vec, r2, acc: ti.template()):
         acc += ti.select(r2 < H * H, 1.0, 0.0)
 
-    gather_k = _gather_kernel(G, P, count_task, masked_count_task)
+    gather_k = _gather_kernel(G, particles, count_task, masked_count_task)
 
     def lists():
         gather_k(masked, dens)
@@ -170,7 +170,7 @@ def _skin_grid(x, masked):
         assert G.overflow[None] == 0
         return {order[i]: set(order[nbr[i, :counts[i]]].tolist()) for i in range(n)}
 
-    return P, G, lists
+    return particles, G, lists
 
 
 @pytest.mark.parametrize("masked", [False, True])
@@ -182,7 +182,7 @@ def test_skin_lists_stay_exact_while_particles_move_less_than_half_the_skin(mask
     would miss the pairs that came closer."""
     rng = np.random.default_rng(5)
     x0 = rng.uniform(0.02, 0.38, size=(2000, 3))
-    P, G, lists = _skin_grid(x0, masked)
+    particles, G, lists = _skin_grid(x0, masked)
     order = particles.attrs.obj.to_numpy()
     _compare(x0, lists())
     step = rng.normal(size=x0.shape)
@@ -216,12 +216,12 @@ def test_lent_lists_are_the_lenders_within_reach_sorted(push):
     rng = np.random.default_rng(8)
     # dense enough that lenders on both CPU threads append to the same lists
     x = rng.uniform(0.0, 0.4, size=(20000, 3))
-    P = _particles(x)
+    particles = _particles(x)
     n = particles.n
     G = NeighborGrid([0, 0, 0], [0.4, 0.4, 0.4], H, n, cells_per_h=2, max_neighbors=256,
                      skin=SKIN, max_candidates=768, push_lending=push)
     G.build(particles.state.x, n)
-    fields, scratch = P.reordered
+    fields, scratch = particles.reordered
     G.reorder(fields, scratch, n)
 
     @ti.func
@@ -276,11 +276,11 @@ def test_masked_gather_matches_the_branching_one():
 
     rng = np.random.default_rng(6)
     x = rng.uniform(0.0, 0.4, size=(1500, 3))
-    P = _particles(x)
+    particles = _particles(x)
     n = particles.n
     G = NeighborGrid([0, 0, 0], [0.4, 0.4, 0.4], H, n, cells_per_h=2, max_neighbors=128)
     G.build(particles.state.x, n)
-    fields, scratch = P.reordered
+    fields, scratch = particles.reordered
     G.reorder(fields, scratch, n)
     plain, masked = ti.field(ti.f32, n), ti.field(ti.f32, n)
 
@@ -292,7 +292,7 @@ def test_masked_gather_matches_the_branching_one():
     def w_masked(i, j, r_vec, r2, acc: ti.template()):
         acc += cubic_masked(r2, H)
 
-    run = _gather_kernel(G, P, w_task, w_masked)
+    run = _gather_kernel(G, particles, w_task, w_masked)
     run(False, plain)
     lists_plain = G.nbr.to_numpy().reshape(n, -1).copy(), G.nbr_count.to_numpy().copy()
     run(True, masked)
@@ -317,7 +317,7 @@ def test_no_out_of_range_access_in_debug_mode(tmp_path):
                       [1e6, -1e6, 0], [np.inf, 0, 0], [np.nan, 0.1, 0.1], [0.2, 0.2, 0.2]],
                      np.float32)
         n = len(x)
-        P = Particles(ParticleArrays(x=x, v=np.zeros_like(x), m=np.ones(n, np.float32),
+        particles = Particles(ParticleArrays(x=x, v=np.zeros_like(x), m=np.ones(n, np.float32),
                                      kind=np.zeros(n, np.int32), obj=np.arange(n, dtype=np.int32)))
         G = NeighborGrid([0, 0, 0], [0.4, 0.4, 0.4], 0.05, n, cells_per_h=2, max_neighbors=16)
         @ti.func
@@ -329,7 +329,7 @@ def test_no_out_of_range_access_in_debug_mode(tmp_path):
                 c = 0
                 G.gather(i, particles.state.x, 0.05, t, c)
         G.build(particles.state.x, n)
-        f, s = P.reordered
+        f, s = particles.reordered
         G.reorder(f, s, n)
         k()
         ti.sync()
