@@ -130,8 +130,8 @@ class Radiation(Term, name="radiation", stage="heat",
     """The term of the module docstring, for :class:`icemelt.thermal.heat.HeatSolver`.
 
     ``area`` holds each particle's surface area of the last step (m^2; 0 inside a body,
-    for air and for particles held at a set temperature), ``power`` the radiation the
-    particles took in that step (W, the sum of P_i)."""
+    for air and for particles held at a set temperature), ``power`` the radiation each took
+    in (W, P_i; :meth:`total_power` sums them)."""
 
     @classmethod
     def params_of(cls, scene, ctx):
@@ -143,7 +143,8 @@ class Radiation(Term, name="radiation", stage="heat",
         super().__init__(heat, params)
         particles = heat.particles
         self.area = ti.field(ti.f32, particles.n)
-        self.power = ti.field(ti.f32, ())
+        self.power = ti.field(ti.f32, particles.n)
+        self._total = ti.field(ti.f64, ())
         self.eps = ti.field(ti.f32, len(KIND_NAMES))
         for k, e in enumerate(params.emissivity):
             self.eps[k] = e
@@ -157,9 +158,17 @@ class Radiation(Term, name="radiation", stage="heat",
     def dt_limit(self) -> float:
         return self.params.dt_max
 
-    @ti.func
-    def reset(self):
-        self.power[None] = 0.0
+    @ti.kernel
+    def _sum_power(self, n: ti.i32):
+        self._total[None] = 0.0
+        for i in range(n):
+            self._total[None] += ti.cast(self.power[i], ti.f64)
+
+    def total_power(self, n: int) -> float:
+        """The radiation the first ``n`` particles took in last step (W): a reduction for
+        diagnostics and tests, never run by the step."""
+        self._sum_power(n)
+        return float(self._total[None])
 
     @ti.func
     def start(self, i, acc: ti.template()):
@@ -287,11 +296,12 @@ class Radiation(Term, name="radiation", stage="heat",
                         gain *= area / filled
                     flux += gain
                 power = self.eps[acc.kind] * ti.static(SIGMA) * flux
-                ti.atomic_add(self.power[None], power)
         self.area[i] = area
+        self.power[i] = power
         return power
 
     @ti.func
     def idle(self, i):
         self.area[i] = 0.0
+        self.power[i] = 0.0
 

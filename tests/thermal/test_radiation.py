@@ -64,7 +64,7 @@ def test_sphere_gets_its_own_area_not_the_cube_s(spacing, radius):
 def test_radiation_energy_budget_closes():
     """Ice warming and melting (its melt water radiating as water) under a hot plate
     held at 150 degC, no air: the thermal energy changes by the time integral of the
-    radiation the particles took in (every step's ``power``), to 1 %. (A free solid is
+    radiation the particles took in (every step's ``total_power``), to 1 %. (A free solid is
     left out: its float32 enthalpy, c T of a few 1e4 J/kg, cannot hold the 1e-2 J/kg
     a step of radiation adds.)"""
     objects = [
@@ -78,7 +78,7 @@ def test_radiation_energy_budget_closes():
     paid = 0.0
     while sim.time < 0.3:
         dt = sim.step()
-        paid += dt * float(sim.heat.radiation.power[None])
+        paid += dt * sim.heat.radiation.total_power(sim.n)
     d1 = sim.diagnostics()
     assert d1["melted_fraction"] > 0.05          # the ice did melt
     gained = d1["thermal_energy"] - d0["thermal_energy"]
