@@ -91,7 +91,8 @@ def run_case(n_water: int, steps: int, warmup: int, case: str = "dam_break",
 
     Keys (times in ms unless named ``_s``): ``ms_per_step``, the typical step with the
     sorts amortised (the median of the steps that sorted and of those that did not,
-    weighted by their shares of the window), ``median_ms`` (the plain median) and
+    weighted by their shares of the window; with heat in air, likewise the steps whose
+    air-air pairs ran, ``air_steps_in_window``, and those whose waited), ``median_ms`` (the plain median) and
     ``mean_ms`` of the step, ``steps_timed`` (also ``steps``), ``sorts_in_window``
     (steps that sorted the particles and collected the lists), ``stage_ms`` (median per
     stage) and ``stage_mean_ms``, ``neighbors_sort_ms`` / ``neighbors_other_ms`` (the
@@ -113,7 +114,7 @@ def run_case(n_water: int, steps: int, warmup: int, case: str = "dam_break",
         sim.step()
         settle_steps += 1
     t_settle = time.perf_counter() - t0
-    step_s, sorted_step, stage_s = [], [], {}
+    step_s, sorted_step, air_step, stage_s = [], [], [], {}
     sim.timers.reset()
     ti.sync()
     refreshes0 = sim.refreshes
@@ -125,6 +126,7 @@ def run_case(n_water: int, steps: int, warmup: int, case: str = "dam_break",
         ti.sync()
         step_s.append(time.perf_counter() - t0)
         sorted_step.append(sim.refreshes != before)
+        air_step.append(sim.air_share > 0.0)
         for name, sec in sim.timers.reset().items():
             stage_s.setdefault(name, []).append(sec)
     wall = time.perf_counter() - t_window
@@ -135,14 +137,12 @@ def run_case(n_water: int, steps: int, warmup: int, case: str = "dam_break",
     no_sort = [t for t, s in zip(nbr, sorted_step) if not s]
     # the typical step with the sorts amortised: a plain median leaves out the steps
     # that sort (a fifth or fewer of them), so it is the median of each kind of step
-    # weighted by how often it came
-    with_sort = [t for t, s in zip(step_s, sorted_step) if s]
-    without = [t for t, s in zip(step_s, sorted_step) if not s]
-    if with_sort and without:
-        f = len(with_sort) / len(step_s)
-        typical_s = (1.0 - f) * statistics.median(without) + f * statistics.median(with_sort)
-    else:
-        typical_s = median_s
+    # weighted by how often it came (kinds: sorted or not, air-air pairs run or not)
+    kinds = {}
+    for t, s, a in zip(step_s, sorted_step, air_step):
+        kinds.setdefault((s, a), []).append(t)
+    typical_s = (sum(len(v) * statistics.median(v) for v in kinds.values()) / len(step_s)
+                 if step_s else median_s)
     counts = sim.built.counts
     n_moving = counts["water"] + counts["air"]
     return {
@@ -155,6 +155,7 @@ def run_case(n_water: int, steps: int, warmup: int, case: str = "dam_break",
         "median_ms": 1e3 * median_s, "ms_per_step": 1e3 * typical_s,
         "mean_ms": 1e3 * statistics.fmean(step_s) if step_s else float("nan"),
         "sorts_in_window": int(sorts),
+        "air_steps_in_window": int(sum(air_step)),
         "neighbor_skin": float(sim.grid.skin),
         "neighbors_sort_ms": 1e3 * statistics.median(in_sort) if in_sort else None,
         "neighbors_other_ms": 1e3 * statistics.median(no_sort) if no_sort else None,
@@ -196,6 +197,10 @@ def format_case(r: dict) -> str:
         lines.append(f"  sorts in window: {sorts} of {n} steps; 'neighbors' median "
                      f"{r['neighbors_sort_ms']:.2f} ms in a step with a sort"
                      + (f", {other:.2f} ms in the others" if other is not None else ""))
+    air = r.get("air_steps_in_window", n)
+    if r.get("air") and air < n:
+        lines.append(f"  air-air heat in window: {air} of {n} steps (the slower clock, "
+                     f"docs/model.md; amortised like the sorts)")
     if n < MIN_STEPS:
         lines.append(f"  note: the median is over {n} steps, fewer than {MIN_STEPS}")
     return "\n".join(lines)

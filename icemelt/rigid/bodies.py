@@ -176,10 +176,16 @@ class RigidBodies(BodyMotion):
     def _rebuilding(self, force):
         return force != 0 or self.counter[DETACHED] > 0
 
+    @ti.func
+    def _rebuild_range(self, m, force):
+        """m when the bodies are rebuilt this step, else 0: the sums' loops then run no
+        iteration at all (most steps: nothing detached)."""
+        return ti.select(self._rebuilding(force), m, 0)
+
     @ti.kernel
     def _clear_sums(self, force: ti.i32):
         self.counter[LIVE_BODIES] = 0
-        for b in range(self.capacity):
+        for b in range(self._rebuild_range(self.capacity, force)):
             if self._rebuilding(force):
                 self.mass[b] = 0.0
                 self._mx[b] = ti.Vector([0.0, 0.0, 0.0])
@@ -189,7 +195,7 @@ class RigidBodies(BodyMotion):
 
     @ti.kernel
     def _sum_mass(self, n: ti.i32, force: ti.i32):
-        for i in range(n):
+        for i in range(self._rebuild_range(n, force)):
             b = self.particles.attrs.body[i]
             if b >= 0 and self._rebuilding(force):
                 m = self.particles.attrs.m[i]
@@ -199,7 +205,7 @@ class RigidBodies(BodyMotion):
 
     @ti.kernel
     def _centres(self, force: ti.i32):
-        for b in range(self.capacity):
+        for b in range(self._rebuild_range(self.capacity, force)):
             if self.mass[b] > 0.0 and self._rebuilding(force):
                 self.com[b] = self._mx[b] / self.mass[b]
 
@@ -207,7 +213,7 @@ class RigidBodies(BodyMotion):
     def _sum_inertia(self, n: ti.i32, force: ti.i32):
         s2 = ti.static(1e-3 * self.params.diameter ** 2)
         eye = ti.Matrix.identity(ti.f32, 3)
-        for i in range(n):
+        for i in range(self._rebuild_range(n, force)):
             b = self.particles.attrs.body[i]
             if b >= 0 and self._rebuilding(force):
                 m = self.particles.attrs.m[i]

@@ -23,7 +23,7 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
@@ -31,7 +31,7 @@ from icemelt import runtime
 from icemelt.geometry.lattice import Lattice, block_indices, make_lattice, wall_indices
 from icemelt.sim.limits import (available_memory_bytes, gib, lattice_points, memory_estimate_bytes,
                             overlaps_domain, surface_bytes, voxelize_bytes, warn_emitters)
-from icemelt.sim.materials import MaterialTable, heat_capacities
+from icemelt.sim.materials import HeatDiffusivity, MaterialTable, heat_capacities
 from icemelt.sim.scene_constants import (air_diffusivity, air_reference_density, rest_density,
                                          sound_speed_default)
 from icemelt.core.neighbors import NEIGHBOR_SKIN, candidate_capacity, neighbor_capacity
@@ -125,7 +125,7 @@ class Model:
     thermal: ThermalParams
     wall_layers: int
     dt0: float
-    alpha_heat: float
+    alpha_heat: Union[HeatDiffusivity, float]   # alpha(dt) of the heat limit, 0 without heat
     memory_bytes: int
     grid_cells: int
     neighbor_skin: float = 0.0
@@ -227,6 +227,7 @@ class ModelBuilder:
             enabled=bool(scene.heat.enabled), phase=PhaseModel.of_scene(scene),
             air_theta=float(scene.air.theta), rigid_ice=rigid_on(scene),
             interface=interface, spacing=s, air_alpha=air_diffusivity(scene))
+        thermal = thermal.with_air_clock(built.counts["air"] > 0)
         if thermal.enabled:
             thermal = thermal.with_terms(TermContext(scene=scene, h=h, meshes=tuple(self.meshes),
                                                      materials=mats, rigid=rigid_on(scene)))
@@ -255,7 +256,8 @@ class ModelBuilder:
         kinds = [k for k, name in enumerate(KIND_NAMES) if built.counts[name] > 0]
         if scene.domain.wall_temperature is not None and KIND_SOLID not in kinds:
             kinds.append(KIND_SOLID)
-        alpha_heat = mats.diffusivity_limit(kinds, thermal.interface) if thermal.enabled else 0.0
+        alpha_heat = (HeatDiffusivity(mats, tuple(kinds), thermal.interface, s,
+                                      air_diffusivity(scene)) if thermal.enabled else 0.0)
         limits = step_limits(params, mats, scene, alpha_heat,
                              a_max=float(np.linalg.norm(scene.gravity)),
                              v_max=float(np.max(np.linalg.norm(built.particles.v, axis=1))),

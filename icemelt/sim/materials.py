@@ -17,6 +17,7 @@ One row per particle kind (index ``KIND_*`` of :mod:`icemelt.core.state`), SI un
 model); :class:`MaterialFields` is the same table on the device, allocated once per
 simulation. Stages index it by a particle's kind instead of keeping copies of their own.
 """
+import math
 from dataclasses import dataclass
 from typing import Sequence, Tuple
 
@@ -25,6 +26,7 @@ import taichi as ti
 from icemelt.sph.viscosity import effective_viscosity
 from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_NAMES
 from icemelt.core.phase import PhaseModel
+from icemelt.thermal.conduction import enhancement_bound
 
 Row = Tuple[float, float, float, float]
 
@@ -70,12 +72,15 @@ class MaterialTable:
                    heat_capacity=heat_capacities(scene),
                    thermal_mass_factor=tuple(1.0 / f for f in scale))
 
-    def diffusivity_limit(self, kinds: Sequence[int], air_interface: bool = False) -> float:
+    def diffusivity_limit(self, kinds: Sequence[int], air_interface: bool = False,
+                          air_factor: float = math.inf) -> float:
         """Largest k_ij / (rho c)_i over pairs of the ``kinds`` present (m^2/s); k_ij the
         harmonic mean of the pair. With ``air_interface`` (the boundary-layer model of
-        :mod:`icemelt.thermal.heat`) air's conductivity toward other kinds is raised
-        without bound on their side, k_ij <= 2 k_other; on the air's side the model caps
-        its own factor so that this limit still holds."""
+        :mod:`icemelt.thermal.heat`) air's conductivity toward other kinds is raised by
+        its factor E <= ``air_factor`` on their side: k_ij the harmonic mean of k_other
+        and E k_air, which tends to 2 k_other as E grows (``air_factor`` inf, the bound
+        at any step); on the air's side the model caps its own factor so that this limit
+        still holds."""
         best = 0.0
         for a in kinds:
             rc = self.rest_density[a] * self.thermal_mass_factor[a] * self.heat_capacity[a]
@@ -86,9 +91,35 @@ class MaterialTable:
                     if air_interface and (a == KIND_AIR) != (b == KIND_AIR):
                         if a == KIND_AIR:
                             continue
-                        k = 2 * ka
+                        if math.isinf(air_factor):
+                            k = 2 * ka
+                        else:
+                            k = 2 * ka * kb * air_factor / (ka + kb * air_factor)
                     best = max(best, k / rc)
         return best
+
+
+@dataclass(frozen=True)
+class HeatDiffusivity:
+    """alpha(dt): the largest pair diffusivity of the ``kinds`` present at a step ``dt``
+    (m^2/s, :meth:`MaterialTable.diffusivity_limit`), with the interface model's factor
+    at its bound for that step (:func:`icemelt.thermal.conduction.enhancement_bound`):
+    a fresh contact raises air's conductivity by s / sqrt(pi alpha_air dt), so the
+    longer the step the less the factor, and alpha(dt) never grows with dt. ``alpha(0)``
+    is the bound at any step. :func:`icemelt.core.timestep.heat_limit` takes the
+    longest step that is stable at its own alpha."""
+
+    table: MaterialTable
+    kinds: Tuple[int, ...]
+    interface: bool = False
+    spacing: float = 0.0
+    air_alpha: float = 0.0
+
+    def __call__(self, dt: float) -> float:
+        if not self.interface:
+            return self.table.diffusivity_limit(self.kinds)
+        factor = enhancement_bound(dt, self.spacing, self.air_alpha)
+        return self.table.diffusivity_limit(self.kinds, True, factor)
 
 
 @ti.data_oriented

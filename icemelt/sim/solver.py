@@ -120,7 +120,7 @@ class Simulation:
                                          scene.emitters,
                                          melting_point=model.thermal.phase.t_melt)
         self.sph = WCSPH(self.particles, self.grid, self.params, self.materials, self.guard,
-                         heat=self.heat)
+                         heat=self.heat, conduct=not scene.sph.frozen)
         if model.rigid is not None:
             can_freeze = self.built.counts["water"] if model.thermal.phase.refreezing else 0
             self.rigid = RigidBodies(self.particles, self.grid, model.rigid,
@@ -150,6 +150,7 @@ class Simulation:
         self.limits = None
         self.dt_limited_by: dict = {}   # this frame's steps by what set their dt
         self.dt_why = "first step"      # what set self.dt (timestep.LIMIT_NAMES)
+        self.air_share = 1.0            # the last step's HeatSolver.air_share
         log.info("simulation: %d particles (%s), h=%.4g m, c0=%.3g m/s, dt=%.3g s", self.n,
                  self.built.counts, self.params.h, self.params.sound_speed, self.dt)
 
@@ -170,21 +171,26 @@ class Simulation:
         self.refresh_due = False
         self.refreshes += 1
 
-    def _heat(self, dt: float):
-        self.heat.conduct(self.n, dt)
+    def _heat(self, dt: float, air: float):
+        if not self.sph.conducts:   # else the force pass walked the heat terms
+            self.heat.conduct(self.n, dt, air)
         if self.emitters is not None:
             self.emitters.set_time(self.time)
             self.emitters.apply(self.n, dt)
 
-    def step(self, dt: Optional[float] = None) -> float:
-        """Advance one step of ``dt`` (default: the adaptive dt). Returns the dt used."""
+    def step(self, dt: Optional[float] = None, last: bool = False) -> float:
+        """Advance one step of ``dt`` (default: the adaptive dt). Returns the dt used.
+        ``last``: the step ends a frame or a run (the air-air heat that waits is
+        brought up to date, ``HeatSolver.air_share``)."""
         dt = float(self.dt if dt is None else dt)
         n = self.n
+        air = self.heat.air_share(dt, last) if self.heat is not None else 1.0
+        self.air_share = air   # this step's air-air share (0: those pairs waited)
         self.stage_neighbors()
         self.stage_density(n)
         self.stage_boundary(n)
-        self.stage_forces(n)
-        self.stage_heat(dt)
+        self.stage_forces(n, dt, air)
+        self.stage_heat(dt, air)
         self.stage_phase(n, dt)
         self.stage_rigid(n, dt)
         self.stage_integrate(n, dt)
@@ -208,7 +214,8 @@ class Simulation:
         of their own (``advance_frame`` steps to the next output frame)."""
         n = 0
         while self.time < t_end - 1e-9:
-            self.step(min(self.dt, t_end - self.time))
+            dt = min(self.dt, t_end - self.time)
+            self.step(dt, last=self.time + dt >= t_end - 1e-9)
             n += 1
         return n
 
@@ -220,16 +227,19 @@ class Simulation:
         # takes the same steps as the run that wrote it
         self.refresh_due = True
         self.dt_limited_by = {}
+        if self.heat is not None:
+            self.heat.restart_air_clock()
         while self.time < t_end - 1e-12:
             remaining = t_end - self.time
             dt = self.dt
             why = self.dt_why
-            if dt >= remaining:
+            last = dt >= remaining
+            if last:
                 dt, why = remaining, "frame end"
             elif dt > 0.5 * remaining:
                 dt, why = 0.5 * remaining, "frame end"  # two even steps instead of one sliver
             self.dt_limited_by[why] = self.dt_limited_by.get(why, 0) + 1
-            self.step(dt)
+            self.step(dt, last=last)
             n += 1
         self.time = t_end
         self.frame += 1
@@ -286,6 +296,8 @@ class Simulation:
         self.dt_why = LIMIT_NAMES[limit] if 0 <= limit < len(LIMIT_NAMES) else "first step"
         self.initial_ice_mass = float(d["initial_ice_mass"])
         self.refresh_due = True
+        if self.heat is not None:
+            self.heat.restart_air_clock()
 
     # -- diagnostics -------------------------------------------------------------------
     def mean_neighbors(self) -> float:

@@ -22,16 +22,21 @@ the pressure pair force (:mod:`icemelt.sph.pressure`, eq. 2), viscosity
 split and eq. (6) (:mod:`icemelt.sph.air`, which also explains the split and heavy
 air). This module holds the passes: density and pressure, the boundary pressure, the
 force walk and integration.
+
+The force walk also carries the heat pass (``conduct``: every scene whose fluid moves),
+so each neighbour list is read once per step for both (docs/architecture.md, "The step");
+integration is :mod:`icemelt.sph.integrate`.
 """
 from dataclasses import dataclass
 from typing import Tuple
 
 import taichi as ti
 
-from icemelt.core.guard import A2_FLUID, BAD_FLUID, D2_MOVED, D_NEG, D_POS, V2_FLUID
-from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_SOLID, KIND_WATER
+from icemelt.core.guard import A2_FLUID
+from icemelt.core.state import KIND_AIR, KIND_ICE
 from icemelt.core.terms import Term, TermContext, accumulator
 from icemelt.sph.air import Buoyancy, ReferenceWeight, air_rest_density, buoyancy_acceleration, reference_lift
+from icemelt.sph.integrate import Integration
 from icemelt.sph.kernels import cubic, cubic_grad, cubic_masked
 from icemelt.sph.pressure import Pressure, linear_eos
 from icemelt.sph.viscosity import Viscosity
@@ -42,9 +47,8 @@ WallAcc = ti.types.struct(w=ti.f32, pw=ti.f32, rw=ti.math.vec3, bw=ti.f32)
 #: (pair / ice_pair) and per-particle accelerations (finish). One line adds a term.
 FORCE_TERMS = (Pressure, Viscosity, ReferenceWeight, Buoyancy)
 
-#: The force pass's own per-particle fields: the particle's force sum, velocity,
-#: pressure, volume, viscosity, heavy-air scale and kind, and what the pass reads of
-#: each neighbour j for its terms (kind, volume, kernel gradient).
+#: The force pass's own per-particle fields: i's force sum, velocity, pressure, volume,
+#: viscosity, heavy-air scale and kind; what its terms read of j (kind, volume, gradient).
 FORCE_FIELDS = {"f": ti.math.vec3, "v": ti.math.vec3, "p": ti.f32, "vol": ti.f32, "mu": ti.f32,
                 "s_air": ti.f32, "kind": ti.i32, "kind_j": ti.i32, "vol_j": ti.f32,
                 "grad": ti.math.vec3}
@@ -92,20 +96,23 @@ class SPHParams:
 
 
 @ti.data_oriented
-class WCSPH:
+class WCSPH(Integration):
     """Weakly compressible SPH over a :class:`~icemelt.core.state.Particles` set.
 
     Rest densities and viscosities come from the materials table
     (:class:`icemelt.sim.materials.MaterialFields`). The force and integration passes write
     max |a|^2, max |v|^2 and the count of NaN/inf particles into the step guard
     (:class:`icemelt.core.guard.StepGuard`), which the solver reads once per step.
-    ``heat`` (optional) is called as ``heat.prepare(i)`` in the density pass.
-    """
+    ``heat`` (optional): ``heat.prepare(i)`` in the density pass; with ``conduct`` the
+    force pass walks its terms."""
 
-    def __init__(self, particles, grid, params: SPHParams, materials, guard, heat=None):
+    def __init__(self, particles, grid, params: SPHParams, materials, guard, heat=None,
+                 conduct: bool = False):
         self.particles = particles
         self.heat = heat
         self._has_heat = heat is not None
+        #: the force walk carries the heat pass (module docstring)
+        self.conducts = bool(conduct) and heat is not None
         self.grid = grid
         self.params = params
         self.mat = materials
@@ -134,7 +141,15 @@ class WCSPH:
             setattr(self, term.name, term)
         # the terms with a per-particle acceleration (finish)
         self._accel_terms = [t for t in self.force_terms if type(t).finish is not Term.finish]
-        self.ForceAcc = accumulator(FORCE_FIELDS, self.force_terms)
+        fields, terms = dict(FORCE_FIELDS), list(self.force_terms)
+        if self.conducts:
+            for key, dtype in heat.pass_fields.items():   # vol, kind: the same in both
+                if key in fields and fields[key] != dtype:
+                    raise ValueError(f"the force and heat passes declare {key!r} differently")
+                fields.setdefault(key, dtype)
+            fields["hot"] = ti.i32                         # this particle conducts
+            terms += heat.terms
+        self.ForceAcc = accumulator(fields, terms)
         self._make_tasks()
 
     def _make_tasks(self):
@@ -197,6 +212,9 @@ class WCSPH:
                 acc.grad = grad
                 for term in ti.static(terms):
                     term.pair(i, j, r_vec, r2, acc)
+            if ti.static(self.conducts):
+                if acc.hot:
+                    self.heat.pair(i, j, r_vec, r2, acc)
 
         @ti.func
         def ice_force_task(i, j, r_vec, r2, acc: ti.template()):
@@ -212,13 +230,12 @@ class WCSPH:
                 acc.grad = grad
                 for term in ti.static(ice_terms):
                     term.ice_pair(i, j, r_vec, r2, acc)
+            if ti.static(self.conducts):
+                if acc.hot:
+                    self.heat.pair(i, j, r_vec, r2, acc)
 
         self._force_task = force_task
         self._ice_force_task = ice_force_task
-
-    @ti.func
-    def _moves(self, kind):
-        return kind == KIND_WATER or kind == KIND_AIR
 
     @ti.func
     def needs_list(self, i):
@@ -317,80 +334,67 @@ class WCSPH:
                         p = ti.max(p, 0.0)
                 self.particles.p[i] = p
 
+    def forces(self, n: int, dt: float = 0.0, air: float = 1.0) -> None:
+        """:meth:`_forces`; the heat pass's step ``dt`` (s) and air-air share ``air``."""
+        self._forces(n, dt, air)
+
     @ti.kernel
-    def forces(self, n: ti.i32):
+    def _forces(self, n: ti.i32, dt: ti.f32, air: ti.f32):
         """Acceleration of every fluid particle: the force terms' pair sums over its mass,
         gravity and the per-particle terms' accelerations. With rigid ice, also of every
         ice particle in a body: the force of the fluid on it over its mass, plus gravity
-        (the rigid stage sums m a per body)."""
+        (the rigid stage sums m a per body). With :attr:`conducts`, the heat pass too."""
         self.guard.reset(A2_FLUID)
+        if ti.static(self.conducts):
+            self.heat.reset()
         g = ti.Vector(ti.static(self.params.gravity))
         for i in range(n):
             kind = self.particles.attrs.kind[i]
             a = ti.Vector([0.0, 0.0, 0.0])
+            hot = 0
+            if ti.static(self.conducts):
+                hot = ti.select(self.heat.takes(i), 1, 0)
+            walked = 0   # 1 once a walk below ran (fluid, then rigid ice, then heat alone)
             if self._moves(kind):
                 s_air = 1.0
                 if kind != KIND_AIR:
                     s_air = ti.static(self.params.air_force_scale)
                 acc = self.ForceAcc(v=self.particles.state.v[i], p=self.particles.p[i], vol=self.particles.vol[i],
                                     mu=self.mat.mu[kind], s_air=s_air, kind=kind)
+                if ti.static(self.conducts):
+                    acc.hot = hot
+                    if hot:
+                        self.heat.begin(i, acc, dt, air)
                 self.grid.for_each_neighbor(i, self.particles.state.x, self._force_task, acc)
                 a = acc.f / self.particles.attrs.m[i] + g
                 for term in ti.static(self._accel_terms):
                     a += term.finish(i, acc)
                 self.guard.max_bits(A2_FLUID, a.dot(a))
-            elif ti.static(self.params.rigid):
-                if kind == KIND_ICE and self.particles.attrs.body[i] >= 0:
+                if ti.static(self.conducts):
+                    if hot:
+                        self.heat.end(i, acc, dt)
+                walked = 1
+            if ti.static(self.params.rigid):
+                if walked == 0 and kind == KIND_ICE and self.particles.attrs.body[i] >= 0:
                     acc = self.ForceAcc(v=self.particles.state.v[i], p=self.particles.p[i], vol=self.particles.vol[i],
                                         mu=0.0, s_air=ti.static(self.params.air_force_scale),
                                         kind=kind)
+                    if ti.static(self.conducts):
+                        acc.hot = hot
+                        if hot:
+                            self.heat.begin(i, acc, dt, air)
                     self.grid.for_each_neighbor(i, self.particles.state.x, self._ice_force_task, acc)
                     a = acc.f / self.particles.attrs.m[i] + g
+                    if ti.static(self.conducts):
+                        if hot:
+                            self.heat.end(i, acc, dt)
+                    walked = 1
+            if ti.static(self.conducts):
+                if walked == 0 and hot:   # conducts, feels no force
+                    acc = self.ForceAcc(kind=kind)
+                    self.heat.begin(i, acc, dt, air)
+                    self.grid.for_each_neighbor(i, self.particles.state.x, self.heat.pair_task, acc)
+                    self.heat.end(i, acc, dt)
+                if hot == 0:
+                    self.heat.idle(i)
             self.particles.a[i] = a
-
-    @ti.kernel
-    def integrate(self, n: ti.i32, dt: ti.f32):
-        """Symplectic Euler for fluid particles; walls are a backstop, not the boundary.
-        With a neighbour skin, also bounds the displacements of all particles (rigid ice
-        included, placed by the rigid stage before this) since the neighbour candidates
-        were collected: their largest length and the box they lie in (guard slots
-        D2_MOVED, D_POS, D_NEG; :func:`icemelt.core.candidates.lists_stale`)."""
-        self.guard.reset(V2_FLUID)
-        self.guard.reset(BAD_FLUID)
-        if ti.static(self.grid.max_candidates > 0):
-            self.guard.reset(D2_MOVED)
-            for c in ti.static(range(3)):
-                self.guard.reset(D_POS + c)
-                self.guard.reset(D_NEG + c)
-        lo = ti.Vector(ti.static(self.params.box_lo))
-        hi = ti.Vector(ti.static(self.params.box_hi))
-        for i in range(n):
-            if self._moves(self.particles.attrs.kind[i]):
-                v = self.particles.state.v[i] + dt * self.particles.a[i]
-                x = self.particles.state.x[i] + dt * v
-                bad = 0
-                for d in ti.static(range(3)):
-                    # exponent bits all set = inf or NaN; immune to fast-math folding
-                    if (ti.bit_cast(x[d], ti.i32) & 0x7F800000) == 0x7F800000:
-                        bad = 1
-                    if (ti.bit_cast(v[d], ti.i32) & 0x7F800000) == 0x7F800000:
-                        bad = 1
-                    if x[d] < lo[d]:
-                        x[d] = lo[d]
-                        v[d] = ti.max(v[d], 0.0)
-                    if x[d] > hi[d]:
-                        x[d] = hi[d]
-                        v[d] = ti.min(v[d], 0.0)
-                if bad:
-                    self.guard.count(BAD_FLUID)
-                self.particles.state.v[i] = v
-                self.particles.state.x[i] = x
-                self.guard.max_bits(V2_FLUID, v.dot(v))
-            # every particle but solids (which never move; rigid ice moves, and water
-            # that froze keeps the displacement it had)
-            if ti.static(self.grid.max_candidates > 0) and self.particles.attrs.kind[i] != KIND_SOLID:
-                d = self.grid.moved(i, self.particles.state.x[i])
-                self.guard.max_bits(D2_MOVED, d.dot(d))
-                for c in ti.static(range(3)):
-                    self.guard.max_bits(D_POS + c, ti.max(d[c], 0.0))
-                    self.guard.max_bits(D_NEG + c, ti.max(-d[c], 0.0))

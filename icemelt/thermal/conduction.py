@@ -24,6 +24,18 @@ from icemelt.core.timestep import HEAT_DT_COEFF
 from icemelt.sph.kernels import cubic_grad, lap_factor
 
 
+def enhancement_bound(dt: float, spacing: float, alpha: float) -> float:
+    """The largest E that :meth:`Conduction.enhancement` gives at a step ``dt`` (s), over
+    every contact age: the fresh contact's (t_c = 0), s / sqrt(pi alpha dt), within the
+    same cap (-). Infinite for dt <= 0: an air particle can then raise a pair to any
+    conductance its other side allows (the step limits' bound at any step)."""
+    if dt <= 0.0:
+        return math.inf
+    alpha = max(float(alpha), 1e-30)
+    fresh = max(1.0, spacing / math.sqrt(math.pi * alpha * dt))
+    return min(fresh, max(HEAT_DT_COEFF * spacing * spacing / (2.0 * alpha * dt), 1.0))
+
+
 @ti.func
 def harmonic_mean(k_i, k_j):
     """2 k_i k_j / (k_i + k_j) (W/(m K)); 0 when either is 0."""
@@ -47,7 +59,7 @@ class Conduction(Term, name="conduction", stage="heat",
     of air against other kinds (:mod:`icemelt.thermal.heat`, ``air.interface``): a term
     of the heat pass (:mod:`icemelt.core.terms`). Always on when heat is; its
     time-step limit is the heat-diffusion one of :mod:`icemelt.core.timestep`."""
-    fields = {"q": ti.f32, "k": ti.f32, "e": ti.f32, "touch": ti.i32}
+    fields = {"q": ti.f32, "q_air": ti.f32, "k": ti.f32, "e": ti.f32, "touch": ti.i32}
 
     @classmethod
     def params_of(cls, scene, ctx):
@@ -65,7 +77,8 @@ class Conduction(Term, name="conduction", stage="heat",
     @ti.func
     def enhancement(self, tc, dt):
         """E of :mod:`icemelt.thermal.heat` for an air particle in contact for tc (s)
-        over a step dt (s): conductivity factor of its pairs with other kinds (-)."""
+        over a step dt (s): conductivity factor of its pairs with other kinds (-); at
+        most :func:`enhancement_bound` (the step limits use it)."""
         inv_delta = 2.0 * (ti.sqrt(tc + dt) - ti.sqrt(tc)) / (dt * self._sqrt_pi_alpha)
         return ti.min(ti.max(1.0, self._half_s * inv_delta), ti.max(self._cap_dt / dt, 1.0))
 
@@ -79,7 +92,10 @@ class Conduction(Term, name="conduction", stage="heat",
 
     @ti.func
     def pair(self, i, j, r_vec, r2, acc: ti.template()):
-        if r2 > 0.0:
+        both_air = False   # air against air: on the slower clock (icemelt.thermal.heat)
+        if ti.static(self.params.air_every > 1):
+            both_air = acc.kind == KIND_AIR and self.particles.attrs.kind[j] == KIND_AIR
+        if r2 > 0.0 and (not both_air or acc.air > 0.0):
             k_i = acc.k
             k_j = self.particles.k_cond[j]
             if ti.static(self.params.interface):
@@ -92,14 +108,18 @@ class Conduction(Term, name="conduction", stage="heat",
             k_ij = harmonic_mean(k_i, k_j)
             if k_ij > 0.0:
                 grad = cubic_grad(r_vec, ti.sqrt(r2), ti.static(self.h))
-                acc.q += pair_heat_flow(acc.vol, self.particles.vol[j], k_ij, acc.T, self.particles.state.T[j],
-                                        lap_factor(r_vec, r2, grad, ti.static(self.h)))
+                flow = pair_heat_flow(acc.vol, self.particles.vol[j], k_ij, acc.T, self.particles.state.T[j],
+                                      lap_factor(r_vec, r2, grad, ti.static(self.h)))
+                if both_air:
+                    acc.q_air += flow
+                else:
+                    acc.q += flow
 
     @ti.func
     def finish(self, i, acc: ti.template()):
         if ti.static(self.params.interface):
             self.particles.contact[i] = acc.touch
-        return acc.q
+        return acc.q + acc.q_air * acc.air   # the air-air pairs' heat over this step
 
     @ti.func
     def idle(self, i):

@@ -23,6 +23,16 @@ pair, so heat is still exchanged pairwise and conserved. E is capped where the s
 would be unstable for the air (HEAT_DT_COEFF s^2 / (2 alpha_air dt), never reached at
 the steps of a moving flow).
 
+Air against air conducts on a slower clock (multi-rate): its pairs run every
+``AIR_HEAT_EVERY`` steps, over the time since they last ran, and at least every
+``AIR_LAG_SHARE`` of air's own diffusion limit HEAT_DT_COEFF s^2 / alpha_air (23 ms at
+1.3 cm, where the step is 0.3-0.5 ms), and on the last step of every frame. Air's own
+diffusion time over a spacing, s^2 / alpha_air, is about 9 s at 1.3 cm: over a few
+steps its pairs change by nothing the flow notices, and they make most of the heat
+pass's work. A pair's two sides run on the same step with the same time, so the heat
+air gives air is still exchanged pairwise and conserved. Every pair with another kind
+(the interface, ice, water, solids) runs every step.
+
 Per-kind constants come from the simulation's materials table
 (:class:`icemelt.sim.materials.MaterialFields`): conductivity k (W/(m K)), heat capacity
 c (J/(kg K)), rest density of the momentum equation (kg/m^3, used for particle
@@ -37,6 +47,7 @@ import taichi as ti
 from icemelt.core.phase import PhaseModel
 from icemelt.core.state import FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR, KIND_ICE, KIND_WATER
 from icemelt.core.terms import TermContext, accumulator, term_params
+from icemelt.core.timestep import HEAT_DT_COEFF
 from icemelt.sph.air import air_rest_density
 from icemelt.thermal.conduction import Conduction
 from icemelt.thermal.radiation import Radiation
@@ -45,8 +56,14 @@ from icemelt.thermal.radiation import Radiation
 #: adding a term to the pass is one line here.
 HEAT_TERMS = (Conduction, Radiation)
 
-#: The heat pass's own per-particle fields; every term adds its own.
-HEAT_FIELDS = {"T": ti.f32, "vol": ti.f32, "kind": ti.i32, "dt": ti.f32}
+#: The heat pass's own per-particle fields; every term adds its own. ``air``: the time
+#: of this step's air-air pairs over dt (0 on the steps that skip them).
+HEAT_FIELDS = {"T": ti.f32, "vol": ti.f32, "kind": ti.i32, "dt": ti.f32, "air": ti.f32}
+
+#: Air-air conduction runs every this many steps (module docstring) ...
+AIR_HEAT_EVERY = 8
+#: ... and at least every this share of air's own diffusion limit.
+AIR_LAG_SHARE = 0.01
 
 
 @dataclass(frozen=True)
@@ -60,7 +77,17 @@ class ThermalParams:
     interface: bool = False   # the penetration model of air against other kinds
     spacing: float = 0.0      # particle spacing s (m), for the interface model
     air_alpha: float = 0.0    # the air's physical diffusivity k / (rho c) (m^2/s)
+    air_every: int = 1        # air-air pairs every this many steps (module docstring)
+    air_lag: float = 0.0      # and at least every this long (s)
     terms: Tuple[Tuple[str, Any], ...] = ()   # (name, params) of the enabled HEAT_TERMS
+
+    def with_air_clock(self, has_air: bool) -> "ThermalParams":
+        """These parameters with the air-air clock of the module docstring (when the
+        scene has air that conducts)."""
+        if not has_air or self.air_alpha <= 0.0 or self.spacing <= 0.0:
+            return self
+        lag = AIR_LAG_SHARE * HEAT_DT_COEFF * self.spacing ** 2 / self.air_alpha
+        return replace(self, air_every=AIR_HEAT_EVERY, air_lag=lag)
 
     def with_terms(self, ctx: TermContext) -> "ThermalParams":
         """These parameters with the enabled terms' (:func:`term_params`)."""
@@ -99,6 +126,9 @@ class HeatSolver:
         self.terms = [by_name[name](self, p) for name, p in terms]
         for term in self.terms:
             setattr(self, term.name, term)
+        self.pass_fields = HEAT_FIELDS
+        self._air_time = 0.0   # since the air-air pairs last ran (s)
+        self._air_steps = 0
         self.Acc = accumulator(HEAT_FIELDS, self.terms)
 
         @ti.func
@@ -106,7 +136,7 @@ class HeatSolver:
             for term in ti.static(self.terms):
                 term.pair(i, j, r_vec, r2, acc)
 
-        self._pair_task = pair_task
+        self.pair_task = pair_task   # for a walk to call (the force pass passes it)
 
     @ti.func
     def volume(self, i):
@@ -129,29 +159,84 @@ class HeatSolver:
             k = 0.0
         self.particles.k_cond[i] = k
 
-    @ti.kernel
-    def conduct(self, n: ti.i32, dt: ti.f32):
-        """h += dt P_i / (thermal mass), P_i the sum of the terms' powers, for every
-        particle that has a neighbour list and neither a fixed temperature nor
-        insulation (the others are ``idle`` for every term)."""
+    def air_share(self, dt: float, last: bool = False) -> float:
+        """The air-air pairs' time over ``dt`` for the step about to run (module
+        docstring): 0 when they wait, else the time since they last ran over dt (1 with
+        a single clock). ``last``: the step ends a frame (or a run), so they run."""
+        if self.params.air_every <= 1:
+            return 1.0
+        self._air_time += dt
+        self._air_steps += 1
+        if (last or self._air_steps >= self.params.air_every
+                or self._air_time + dt > self.params.air_lag):
+            share = self._air_time / dt
+            self.restart_air_clock()
+            return share
+        return 0.0
+
+    def restart_air_clock(self) -> None:
+        """Nothing of the air-air pairs is pending (a frame's start, a loaded state)."""
+        self._air_time = 0.0
+        self._air_steps = 0
+
+    # -- the pass, as the functions a neighbour walk calls (here, or in the force pass) --
+    @ti.func
+    def takes(self, i):
+        """Whether particle i conducts: it has a neighbour list (an object's particle)
+        and neither a fixed temperature nor insulation (the others are ``idle``)."""
+        return (self.particles.attrs.obj[i] >= 0
+                and self.particles.attrs.flags[i] & (FLAG_FIXED_T | FLAG_INSULATED) == 0)
+
+    @ti.func
+    def reset(self):
         for term in ti.static(self.terms):
             term.reset()
+
+    @ti.func
+    def begin(self, i, acc: ti.template(), dt, air):
+        """Fill the pass's fields of ``acc`` for particle i (``vol`` and ``kind`` as the
+        force pass sets them too; ``air`` from :meth:`air_share`) and start every term."""
+        acc.T = self.particles.state.T[i]
+        acc.vol = self.particles.vol[i]
+        acc.kind = self.particles.attrs.kind[i]
+        acc.dt = dt
+        acc.air = air
+        for term in ti.static(self.terms):
+            term.start(i, acc)
+
+    @ti.func
+    def end(self, i, acc: ti.template(), dt):
+        """h += dt P_i / (thermal mass), P_i the sum of the terms' powers."""
+        q = 0.0
+        for term in ti.static(self.terms):
+            q += term.finish(i, acc)
+        m_th = self.particles.attrs.m[i] * self.mat.thermal_mass_factor[acc.kind]
+        self.particles.state.enthalpy[i] += dt * q / m_th
+
+    @ti.func
+    def idle(self, i):
+        for term in ti.static(self.terms):
+            term.idle(i)
+
+    @ti.func
+    def pair(self, i, j, r_vec, r2, acc: ti.template()):
+        """Every term's pair of i with its neighbour j."""
+        self.pair_task(i, j, r_vec, r2, acc)
+
+    @ti.kernel
+    def conduct(self, n: ti.i32, dt: ti.f32, air: ti.f32):
+        """The heat pass on its own (scenes whose fluid does not move, ``sph.frozen``;
+        otherwise the force pass walks it, :mod:`icemelt.sph.wcsph`): for every particle
+        that :meth:`takes` part, its terms over its neighbours."""
+        self.reset()
         for i in range(n):
-            flags = self.particles.attrs.flags[i]
-            if self.particles.attrs.obj[i] >= 0 and flags & (FLAG_FIXED_T | FLAG_INSULATED) == 0:
-                kind = self.particles.attrs.kind[i]
-                acc = self.Acc(T=self.particles.state.T[i], vol=self.particles.vol[i], kind=kind, dt=dt)
-                for term in ti.static(self.terms):
-                    term.start(i, acc)
-                self.grid.for_each_neighbor(i, self.particles.state.x, self._pair_task, acc)
-                q = 0.0
-                for term in ti.static(self.terms):
-                    q += term.finish(i, acc)
-                m_th = self.particles.attrs.m[i] * self.mat.thermal_mass_factor[kind]
-                self.particles.state.enthalpy[i] += dt * q / m_th
+            if self.takes(i):
+                acc = self.Acc(T=0.0)
+                self.begin(i, acc, dt, air)
+                self.grid.for_each_neighbor(i, self.particles.state.x, self.pair_task, acc)
+                self.end(i, acc, dt)
             else:
-                for term in ti.static(self.terms):
-                    term.idle(i)
+                self.idle(i)
 
     @ti.kernel
     def change_phase(self, n: ti.i32, dt: ti.f32):
