@@ -22,6 +22,9 @@ spacing: 0.013
 time:
   duration: 4.0
   fps: 30
+  # Courant number 0.55 (the default is 0.4): the step is the sound speed's, and this
+  # scene's melt and events are the same at either (docs/validation.md), in 27 % fewer steps
+  cfl: 0.55
 heat:
   melt_speedup: 40000.0
 air:
