@@ -37,7 +37,8 @@ from icemelt.core.candidates import lists_stale
 from icemelt.core.neighbors import NeighborGrid, candidate_capacity, neighbor_capacity
 from icemelt.rigid.bodies import RigidBodies
 from icemelt.sph.wcsph import WCSPH
-from icemelt.core.state import KIND_AIR, KIND_ICE, KIND_NAMES, KIND_WATER, Particles
+from icemelt.core.state import (FLAG_FIXED_T, FLAG_INSULATED, KIND_AIR, KIND_ICE, KIND_NAMES,
+                                KIND_SOLID, KIND_WATER, Particles)
 from icemelt.thermal.heat import HeatSolver
 from icemelt.core.timestep import LIMIT_NAMES, StepLimits, step_limits
 from icemelt.core.timing import StageTimers
@@ -120,7 +121,8 @@ class Simulation:
                                          scene.emitters,
                                          melting_point=model.thermal.phase.t_melt)
         self.sph = WCSPH(self.particles, self.grid, self.params, self.materials, self.guard,
-                         heat=self.heat, conduct=not scene.sph.frozen)
+                         heat=self.heat, conduct=not scene.sph.frozen,
+                         heat_alone=self._heat_alone(model))
         if model.rigid is not None:
             can_freeze = self.built.counts["water"] if model.thermal.phase.refreezing else 0
             self.rigid = RigidBodies(self.particles, self.grid, model.rigid,
@@ -153,6 +155,17 @@ class Simulation:
         self.air_share = 1.0            # the last step's HeatSolver.air_share
         log.info("simulation: %d particles (%s), h=%.4g m, c0=%.3g m/s, dt=%.3g s", self.n,
                  self.built.counts, self.params.h, self.params.sound_speed, self.dt)
+
+    @staticmethod
+    def _heat_alone(model) -> bool:
+        """Whether a particle can conduct without feeling a force, so that the force
+        pass needs its walk of the heat terms alone: a solid object neither held at its
+        temperature nor insulated, ice that is not rigid, or water that can freeze
+        (refrozen water may wait outside a body)."""
+        p = model.built.particles
+        free = (p.obj >= 0) & ((p.flags & (FLAG_FIXED_T | FLAG_INSULATED)) == 0)
+        return bool((free & (p.kind == KIND_SOLID)).any() or model.rigid is None
+                    or model.thermal.phase.refreezing)
 
     # -- stages ------------------------------------------------------------------------
     def _neighbors(self):

@@ -107,12 +107,12 @@ class WCSPH(Integration):
     force pass walks its terms."""
 
     def __init__(self, particles, grid, params: SPHParams, materials, guard, heat=None,
-                 conduct: bool = False):
+                 conduct: bool = False, heat_alone: bool = True):
         self.particles = particles
         self.heat = heat
         self._has_heat = heat is not None
-        #: the force walk carries the heat pass (module docstring)
-        self.conducts = bool(conduct) and heat is not None
+        self.conducts = bool(conduct) and heat is not None   # the force walk conducts too
+        self._heat_alone = bool(heat_alone)   # with a walk of the heat terms alone
         self.grid = grid
         self.params = params
         self.mat = materials
@@ -144,9 +144,8 @@ class WCSPH(Integration):
         fields, terms = dict(FORCE_FIELDS), list(self.force_terms)
         if self.conducts:
             for key, dtype in heat.pass_fields.items():   # vol, kind: the same in both
-                if key in fields and fields[key] != dtype:
+                if fields.setdefault(key, dtype) != dtype:
                     raise ValueError(f"the force and heat passes declare {key!r} differently")
-                fields.setdefault(key, dtype)
             fields["hot"] = ti.i32                         # this particle conducts
             terms += heat.terms
         self.ForceAcc = accumulator(fields, terms)
@@ -354,7 +353,7 @@ class WCSPH(Integration):
             hot = 0
             if ti.static(self.conducts):
                 hot = ti.select(self.heat.takes(i), 1, 0)
-            walked = 0   # 1 once a walk below ran (fluid, then rigid ice, then heat alone)
+            walked = 0   # 1 once a walk below ran
             if self._moves(kind):
                 s_air = 1.0
                 if kind != KIND_AIR:
@@ -390,11 +389,12 @@ class WCSPH(Integration):
                             self.heat.end(i, acc, dt)
                     walked = 1
             if ti.static(self.conducts):
-                if walked == 0 and hot:   # conducts, feels no force
-                    acc = self.ForceAcc(kind=kind)
-                    self.heat.begin(i, acc, dt, air)
-                    self.grid.for_each_neighbor(i, self.particles.state.x, self.heat.pair_task, acc)
-                    self.heat.end(i, acc, dt)
+                if ti.static(self._heat_alone):   # conducts, feels no force
+                    if walked == 0 and hot:
+                        acc = self.ForceAcc(kind=kind)
+                        self.heat.begin(i, acc, dt, air)
+                        self.grid.for_each_neighbor(i, self.particles.state.x, self.heat.pair_task, acc)
+                        self.heat.end(i, acc, dt)
                 if hot == 0:
                     self.heat.idle(i)
             self.particles.a[i] = a
