@@ -333,6 +333,19 @@ class WCSPH(Integration):
                         p = ti.max(p, 0.0)
                 self.particles.p[i] = p
 
+    @ti.func
+    def _walk(self, i, task: ti.template(), acc: ti.template(), hot, dt, air):
+        """i's neighbour walk with ``task``; with :attr:`conducts` and ``hot`` the heat
+        pass's begin and end around it (the task calls its pairs when ``acc.hot``)."""
+        if ti.static(self.conducts):
+            acc.hot = hot
+            if hot:
+                self.heat.begin(i, acc, dt, air)
+        self.grid.for_each_neighbor(i, self.particles.state.x, task, acc)
+        if ti.static(self.conducts):
+            if hot:
+                self.heat.end(i, acc, dt)
+
     def forces(self, n: int, dt: float = 0.0, air: float = 1.0) -> None:
         """:meth:`_forces`; the heat pass's step ``dt`` (s) and air-air share ``air``."""
         self._forces(n, dt, air)
@@ -360,41 +373,25 @@ class WCSPH(Integration):
                     s_air = ti.static(self.params.air_force_scale)
                 acc = self.ForceAcc(v=self.particles.state.v[i], p=self.particles.p[i], vol=self.particles.vol[i],
                                     mu=self.mat.mu[kind], s_air=s_air, kind=kind)
-                if ti.static(self.conducts):
-                    acc.hot = hot
-                    if hot:
-                        self.heat.begin(i, acc, dt, air)
-                self.grid.for_each_neighbor(i, self.particles.state.x, self._force_task, acc)
+                self._walk(i, self._force_task, acc, hot, dt, air)
                 a = acc.f / self.particles.attrs.m[i] + g
                 for term in ti.static(self._accel_terms):
                     a += term.finish(i, acc)
                 self.guard.max_bits(A2_FLUID, a.dot(a))
-                if ti.static(self.conducts):
-                    if hot:
-                        self.heat.end(i, acc, dt)
                 walked = 1
             if ti.static(self.params.rigid):
                 if walked == 0 and kind == KIND_ICE and self.particles.attrs.body[i] >= 0:
                     acc = self.ForceAcc(v=self.particles.state.v[i], p=self.particles.p[i], vol=self.particles.vol[i],
                                         mu=0.0, s_air=ti.static(self.params.air_force_scale),
                                         kind=kind)
-                    if ti.static(self.conducts):
-                        acc.hot = hot
-                        if hot:
-                            self.heat.begin(i, acc, dt, air)
-                    self.grid.for_each_neighbor(i, self.particles.state.x, self._ice_force_task, acc)
+                    self._walk(i, self._ice_force_task, acc, hot, dt, air)
                     a = acc.f / self.particles.attrs.m[i] + g
-                    if ti.static(self.conducts):
-                        if hot:
-                            self.heat.end(i, acc, dt)
                     walked = 1
             if ti.static(self.conducts):
                 if ti.static(self._heat_alone):   # conducts, feels no force
                     if walked == 0 and hot:
                         acc = self.ForceAcc(kind=kind)
-                        self.heat.begin(i, acc, dt, air)
-                        self.grid.for_each_neighbor(i, self.particles.state.x, self.heat.pair_task, acc)
-                        self.heat.end(i, acc, dt)
+                        self._walk(i, self.heat.pair_task, acc, hot, dt, air)
                 if hot == 0:
                     self.heat.idle(i)
             self.particles.a[i] = a
