@@ -47,6 +47,7 @@ from icemelt.rigid.contact import RigidParams, face_bit
 from icemelt.rigid.integrate import angular_velocity, quat_to_matrix
 from icemelt.rigid.pieces import DETACHED, LIVE_BODIES, N_PIECES, NEXT_ID, Pieces
 from icemelt.rigid.substeps import BodyMotion
+from icemelt.rigid.sums import BodySums
 from icemelt.core.state import KIND_ICE, KIND_SOLID
 
 log = logging.getLogger(__name__)
@@ -87,6 +88,7 @@ class RigidBodies(BodyMotion):
         self._inertia = ti.Matrix.field(3, 3, ti.f32, cap)
         self._alloc_motion(cap, n)
         self.pieces = Pieces(particles, grid, params.diameter, cap)
+        self.sums = BodySums(particles, n, n_ice)
         self.counter = self.pieces.counter
         # solid particles near ice this step and their exposed faces (contact.py)
         self.stamp = ti.field(ti.i32, n)     # step + 1 when listed this step
@@ -94,6 +96,7 @@ class RigidBodies(BodyMotion):
         self.n_near = ti.field(ti.i32, ())
         self.exposed = ti.field(ti.i32, n)  # 6-bit mask, valid for listed particles
         self.ice_exposed = ti.field(ti.i32, n)  # the same in the body frame, body particles
+        self.touch = ti.field(ti.i32, n)     # 1: a body particle with a contact candidate
         # an ice particle more than a spacing beyond a wall's inner face has escaped
         self._escape_lo = tuple(float(c) - params.diameter for c in params.box_lo)
         self._escape_hi = tuple(float(c) + params.diameter for c in params.box_hi)
@@ -144,17 +147,14 @@ class RigidBodies(BodyMotion):
     # -- bodies from particles: each kernel one pass; a pass with nothing to do (no
     # -- particle melted, no split) returns at once, decided on the device ---------------
     @ti.kernel
-    def _detach(self, n: ti.i32):
-        """Particles that are no longer ice leave their body (they keep x and v)."""
+    def _detach_join(self, n: ti.i32):
+        """Particles that are no longer ice leave their body (they keep x and v);
+        refrozen ice (ice outside bodies) joins the body it touches, if any."""
         self.counter[DETACHED] = 0
         for i in range(n):
             if self.particles.attrs.body[i] >= 0 and self.particles.attrs.kind[i] != KIND_ICE:
                 self.particles.attrs.body[i] = -1
                 self.counter[DETACHED] += 1
-
-    @ti.kernel
-    def _join_frozen(self, n: ti.i32):
-        """Refrozen ice (ice outside bodies) joins the body it touches, if any."""
         for i in range(n):
             if self.particles.attrs.kind[i] == KIND_ICE and self.particles.attrs.body[i] < 0:
                 b = self.capacity
@@ -179,54 +179,63 @@ class RigidBodies(BodyMotion):
     @ti.func
     def _rebuild_range(self, m, force):
         """m when the bodies are rebuilt this step, else 0: the sums' loops then run no
-        iteration at all (most steps: nothing detached)."""
+        iteration at all (steps where nothing detached)."""
         return ti.select(self._rebuilding(force), m, 0)
 
+    @ti.func
+    def _mass_value(self, i, b, unused):
+        m = self.particles.attrs.m[i]
+        x = m * self.particles.state.x[i]
+        v = m * self.particles.state.v[i]
+        return ti.Vector([m, x[0], x[1], x[2], v[0], v[1], v[2], 0.0, 0.0, 0.0, 0.0, 0.0])
+
+    @ti.func
+    def _add_mass(self, b, p):
+        self.mass[b] += p[0]
+        self._mx[b] += ti.Vector([p[1], p[2], p[3]])
+        self.lin[b] += ti.Vector([p[4], p[5], p[6]])
+
+    @ti.func
+    def _inertia_value(self, i, b, unused):
+        s2 = ti.static(1e-3 * self.params.diameter ** 2)
+        m = self.particles.attrs.m[i]
+        r = self.particles.state.x[i] - self.com[b]
+        # the body keeps its orientation (a new piece its parent's), so the body frame
+        # stays the lattice of its particles (their faces, substeps.py)
+        r0 = quat_to_matrix(self.q[b]).transpose() @ r
+        self.particles.attrs.r0[i] = r0
+        L = m * r.cross(self.particles.state.v[i])
+        I = m * ((r0.dot(r0) + s2) * ti.Matrix.identity(ti.f32, 3) - r0.outer_product(r0))
+        return ti.Vector([L[0], L[1], L[2], I[0, 0], I[0, 1], I[0, 2], I[1, 0], I[1, 1], I[1, 2],
+                          I[2, 0], I[2, 1], I[2, 2]])
+
+    @ti.func
+    def _add_inertia(self, b, p):
+        self.ang[b] += ti.Vector([p[0], p[1], p[2]])
+        self._inertia[b] += ti.Matrix([[p[3], p[4], p[5]], [p[6], p[7], p[8]], [p[9], p[10], p[11]]])
+
     @ti.kernel
-    def _clear_sums(self, force: ti.i32):
+    def _rebuild(self, n: ti.i32, force: ti.i32):
+        """List the bodies' particles (``sums``: every step, the particles were
+        reordered or left); with ``force`` or when a particle left its body this step,
+        mass, centre, inertia and momenta of every body from its particles, summed in
+        the order of :mod:`icemelt.rigid.sums`; the live bodies."""
+        self.sums.list_members(n)
         self.counter[LIVE_BODIES] = 0
         for b in range(self._rebuild_range(self.capacity, force)):
-            if self._rebuilding(force):
-                self.mass[b] = 0.0
-                self._mx[b] = ti.Vector([0.0, 0.0, 0.0])
-                self.lin[b] = ti.Vector([0.0, 0.0, 0.0])
-                self.ang[b] = ti.Vector([0.0, 0.0, 0.0])
-                self._inertia[b] = ti.Matrix.zero(ti.f32, 3, 3)
-
-    @ti.kernel
-    def _sum_mass(self, n: ti.i32, force: ti.i32):
-        for i in range(self._rebuild_range(n, force)):
-            b = self.particles.attrs.body[i]
-            if b >= 0 and self._rebuilding(force):
-                m = self.particles.attrs.m[i]
-                self.mass[b] += m
-                self._mx[b] += m * self.particles.state.x[i]
-                self.lin[b] += m * self.particles.state.v[i]
-
-    @ti.kernel
-    def _centres(self, force: ti.i32):
+            self.mass[b] = 0.0
+            self._mx[b] = ti.Vector([0.0, 0.0, 0.0])
+            self.lin[b] = ti.Vector([0.0, 0.0, 0.0])
+            self.ang[b] = ti.Vector([0.0, 0.0, 0.0])
+            self._inertia[b] = ti.Matrix.zero(ti.f32, 3, 3)
+        runs = self._rebuild_range(self.sums.n_runs[None], force)
+        self.sums.sum_runs(self._mass_value, runs, 0)
+        self.sums.add_runs(self._add_mass, runs)
         for b in range(self._rebuild_range(self.capacity, force)):
-            if self.mass[b] > 0.0 and self._rebuilding(force):
+            if self.mass[b] > 0.0:
                 self.com[b] = self._mx[b] / self.mass[b]
-
-    @ti.kernel
-    def _sum_inertia(self, n: ti.i32, force: ti.i32):
-        s2 = ti.static(1e-3 * self.params.diameter ** 2)
-        eye = ti.Matrix.identity(ti.f32, 3)
-        for i in range(self._rebuild_range(n, force)):
-            b = self.particles.attrs.body[i]
-            if b >= 0 and self._rebuilding(force):
-                m = self.particles.attrs.m[i]
-                r = self.particles.state.x[i] - self.com[b]
-                # the body keeps its orientation (a new piece its parent's), so the body
-                # frame stays the lattice of its particles (their faces, substeps.py)
-                r0 = quat_to_matrix(self.q[b]).transpose() @ r
-                self.particles.attrs.r0[i] = r0
-                self.ang[b] += m * r.cross(self.particles.state.v[i])
-                self._inertia[b] += m * ((r0.dot(r0) + s2) * eye - r0.outer_product(r0))
-
-    @ti.kernel
-    def _finish_bodies(self, force: ti.i32):
+        self.sums.sum_runs(self._inertia_value, runs, 0)
+        self.sums.add_runs(self._add_inertia, runs)
         for b in range(self.capacity):
             if self.mass[b] > 0.0:
                 self.live[ti.atomic_add(self.counter[LIVE_BODIES], 1)] = b
@@ -248,16 +257,6 @@ class RigidBodies(BodyMotion):
                 if new != self.particles.attrs.body[i]:
                     self.q[new] = self.q[self.particles.attrs.body[i]]
 
-    def _rebuild(self, n: int, force: bool) -> None:
-        """Mass, centre, inertia and momenta of every body from its particles, when
-        ``force`` or when a particle left its body this step."""
-        f = int(bool(force))
-        self._clear_sums(f)
-        self._sum_mass(n, f)
-        self._centres(f)
-        self._sum_inertia(n, f)
-        self._finish_bodies(f)
-
     def reset(self, next_id: int = -1, q=None) -> None:
         """Rebuild every body from its particles at the next step (after a checkpoint
         was loaded: masses, centres, inertia and momenta follow from the particles;
@@ -277,8 +276,7 @@ class RigidBodies(BodyMotion):
         Without a detached particle no body can vanish, so as many pieces as live
         bodies means nothing split and the bodies are left as they are. Only the
         split steps read values back to the host."""
-        self._detach(n)
-        self._join_frozen(n)
+        self._detach_join(n)
         force = False
         if not self._built or self.steps % self.params.split_every == 0:
             self._adopt_orphans(n)
@@ -293,34 +291,31 @@ class RigidBodies(BodyMotion):
                 self.pieces.relabel(n)
                 self.next_id = int(c[NEXT_ID])
                 force = True
-        self._rebuild(n, force)
+        self._rebuild(n, int(force))
         self._built = True
 
     # -- one step ---------------------------------------------------------------------------
-    @ti.kernel
-    def _mark_near(self, n: ti.i32, stamp: ti.i32):
+    @ti.func
+    def _mark_near(self, n, stamp):
         """List the solid particles within reach of a body particle; the exposed faces
         of every body particle in its body's frame (faces without a particle of the
-        same body beside them); list the body particles with a solid or other ice in
-        their neighbour list (radius h, so they stay the only candidates for a contact
-        while the body moves within the step)."""
+        same body beside them); mark and list the body particles with a solid or other
+        ice in their neighbour list (radius h, so they stay the only candidates for a
+        contact while the body moves within the step). Loops for a kernel's top level."""
         self.n_near[None] = 0
         self.n_touching[None] = 0
-        for i in range(n):
+        for k in range(self.sums.n_members[None]):
+            i = self.sums.members[k]
             b = self.particles.attrs.body[i]
-            if b >= 0:
-                acc = MarkAcc(stamp=stamp, occupied=0, b=b, r0=self.particles.attrs.r0[i], touch=0)
-                self.grid.for_each_neighbor(i, self.particles.state.x, self._mark_task, acc)
-                self.ice_exposed[i] = ~acc.occupied & 63
-                if acc.touch:
-                    self.touching[ti.atomic_add(self.n_touching[None], 1)] = i
+            acc = MarkAcc(stamp=stamp, occupied=0, b=b, r0=self.particles.attrs.r0[i], touch=0)
+            self.grid.for_each_neighbor(i, self.particles.state.x, self._mark_task, acc)
+            self.ice_exposed[i] = ~acc.occupied & 63
+            self.touch[i] = acc.touch
+            if acc.touch:
+                self.touching[ti.atomic_add(self.n_touching[None], 1)] = i
         for j in range(n):
             if self.stamp[j] == stamp:
                 self.near[ti.atomic_add(self.n_near[None], 1)] = j
-
-    @ti.kernel
-    def _exposed_faces(self):
-        """6-bit mask of the faces of every listed solid particle with no solid beside it."""
         for t in range(self.n_near[None]):
             j = self.near[t]
             occupied = 0

@@ -4,7 +4,11 @@ docs/architecture.md, "The step"; docs/model.md).
 Two ice particles of one body are connected when they are face or edge neighbours on
 the lattice (closer than 1.5 spacings). Labels start as each particle's own index and
 fall to the smallest index of the piece by min-label sweeps over the neighbour lists
-(with a pointer jump per sweep), so a piece's root is its lowest particle index.
+(with a pointer jump per sweep), so a piece's root is its lowest particle index. A
+sweep updates the labels in place, so each thread's share of the particles carries a
+label along every path that runs the way it walks in one sweep; the sweeps alternate
+between rising and falling index, so paths either way need few of them (the dinosaur's
+first 6 frames: 4.0 sweeps per search instead of 14.8). Every order ends at the same labels.
 
 Body indices are kept for life: the largest piece of a body (ties: the lowest root)
 keeps the body's index, every other piece takes the next free index, in root order.
@@ -46,6 +50,7 @@ class Pieces:
         self.best = ti.field(ti.i32, capacity)    # largest piece of a body
         self.winner = ti.field(ti.i32, capacity)  # its root; it keeps the body index
         self.counter = ti.field(ti.i32, 8)        # slots above
+        self.sweeps = 0                           # label sweeps so far (all finds)
         link2 = (1.5 * diameter) ** 2
         particles = self.particles
 
@@ -64,10 +69,12 @@ class Pieces:
                 self.label[i] = i
 
     @ti.kernel
-    def _label_sweep(self, n: ti.i32):
-        """One sweep of min-label propagation within bodies (plus a pointer jump)."""
+    def _label_sweep(self, n: ti.i32, down: ti.i32):
+        """One sweep of min-label propagation within bodies (plus a pointer jump),
+        ``down``: from the highest index to the lowest (module docstring)."""
         self.counter[SWEEP_CHANGED] = 0
-        for i in range(n):
+        for k in range(n):
+            i = ti.select(down != 0, n - 1 - k, k)
             l0 = self.label[i]
             if l0 >= 0:
                 acc = LabelAcc(l=l0, b=self.particles.attrs.body[i])
@@ -164,8 +171,9 @@ class Pieces:
         host). Reads one value per sweep back to the host (pieces are looked for
         every ``rigid.split_every`` steps, not every step)."""
         self._label_init(n)
-        for _ in range(n):
-            self._label_sweep(n)
+        for sweep in range(n):
+            self._label_sweep(n, sweep % 2)
+            self.sweeps += 1
             if int(self.counter[SWEEP_CHANGED]) == 0:
                 break
         self._clear(n)

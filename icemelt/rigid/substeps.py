@@ -25,8 +25,11 @@ contact weight, ``inv_share``. A body without contacts on the last sub-step meet
 first ones undamped for that one sub-step, each with the point effective mass.
 
 Each pass loops over the particles of bodies only, listed once per fluid step
-(``members``; the contact passes over ``touching``, those with a solid or the ice of
-another body in their neighbour list), or over the bodies.
+(``sums.members``, in index order; the placement between sub-steps over ``touching``,
+those with a solid or the ice of another body in their neighbour list), or over the
+bodies. Every per-body sum runs in the fixed order of :mod:`icemelt.rigid.sums`, so a
+rigid scene gives the same numbers on any number of threads; a step launches one
+kernel per sub-step and one before them.
 """
 import taichi as ti
 
@@ -52,9 +55,9 @@ class BodyMotion:
     impulse of the last fluid step; Iw_inv world inverse inertia; W, arm the contact
     weights and moment arms summed over the sub-step; inv_share (1/kg) see the module
     docstring. ``live`` the indices of the bodies with particles (counter[LIVE_BODIES] of
-    them, listed by the rebuild pass every step). ``members`` (n) the particles of
-    bodies, ``n_members`` their count; ``touching``, ``n_touching`` the same for the
-    contact candidates.
+    them, listed by the rebuild pass every step). ``touching``, ``n_touching`` the
+    contact candidates (``touch`` marks them); the particles of bodies are
+    ``sums.members``.
     """
 
     def _alloc_motion(self, cap: int, n: int):
@@ -66,8 +69,6 @@ class BodyMotion:
         self.arm = ti.Vector.field(3, ti.f32, cap)
         self.inv_share = ti.field(ti.f32, cap)
         self.live = ti.field(ti.i32, cap)   # indices of the bodies with particles
-        self.members = ti.field(ti.i32, n)
-        self.n_members = ti.field(ti.i32, ())
         self.touching = ti.field(ti.i32, n)   # contact candidates (bodies._mark_near)
         self.n_touching = ti.field(ti.i32, ())
         self.last_dt = 0.0
@@ -146,9 +147,22 @@ class BodyMotion:
 
         self._contact_task = contact_task
 
+    @ti.func
+    def _fluid_value(self, i, b, unused):
+        f = self.particles.attrs.m[i] * self.particles.a[i]
+        t = (self.particles.state.x[i] - self.com[b]).cross(f)
+        return ti.Vector([f[0], f[1], f[2], t[0], t[1], t[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+    @ti.func
+    def _add_fluid(self, b, p):
+        self.F_ext[b] += ti.Vector([p[0], p[1], p[2]])
+        self.tau_ext[b] += ti.Vector([p[3], p[4], p[5]])
+
     @ti.kernel
-    def _begin_step(self):
-        """Clear the step's sums; the world inverse inertia of every body."""
+    def _prepare(self, n: ti.i32, stamp: ti.i32):
+        """Clear the step's sums; the world inverse inertia of every body; the contact
+        candidates and exposed faces (``_mark_near``); the force and torque of fluid and
+        gravity per body (m a of its particles, from the forces pass)."""
         self.guard.reset(V2_RIGID)
         self.guard.reset(BAD_RIGID)
         self.guard.reset(ESCAPED_RIGID)
@@ -160,26 +174,17 @@ class BodyMotion:
             self.tau[b] = ti.Vector([0.0, 0.0, 0.0])
             self.impulse[b] = ti.Vector([0.0, 0.0, 0.0])
             self.Iw_inv[b] = self.R[b] @ self.I0_inv[b] @ self.R[b].transpose()
+        self._mark_near(n, stamp)
+        runs = self.sums.n_runs[None]
+        self.sums.sum_runs(self._fluid_value, runs, 0)
+        self.sums.add_runs(self._add_fluid, runs)
 
-    @ti.kernel
-    def _sum_fluid(self, n: ti.i32):
-        """Force and torque of fluid and gravity per body (m a of its particles, from the
-        forces pass); lists the particles of bodies."""
-        self.n_members[None] = 0
-        for i in range(n):
-            b = self.particles.attrs.body[i]
-            if b >= 0:
-                f = self.particles.attrs.m[i] * self.particles.a[i]
-                self.F_ext[b] += f
-                self.tau_ext[b] += (self.particles.state.x[i] - self.com[b]).cross(f)
-                self.members[ti.atomic_add(self.n_members[None], 1)] = i
-
-    @ti.kernel
-    def _sum_contacts(self, dt: ti.f32):
-        """Contact force and torque per body, contact weights and moment arms."""
-        for t in range(self.n_touching[None]):
-            i = self.touching[t]
-            b = self.particles.attrs.body[i]
+    @ti.func
+    def _contact_value(self, i, b, dt):
+        """Contact force f on candidate i, its torque, weight and moment arm (zero for a
+        particle that is not a candidate or meets no contact)."""
+        out = ti.Vector.zero(ti.f32, 12)
+        if self.touch[i]:
             v = self.particles.state.v[i]
             acc = ContactAcc(f=ti.Vector([0.0, 0.0, 0.0]), v=v,
                              u=v + dt * self.F_ext[b] / self.mass[b],
@@ -187,15 +192,31 @@ class BodyMotion:
                              w=0.0, inv=self.inv_share[b], b=b, dt=dt)
             self.grid.for_each_neighbor(i, self.particles.state.x, self._contact_task, acc)
             if acc.w > 0.0:
-                self.F[b] += acc.f
-                self.tau[b] += acc.r.cross(acc.f)
-                self.W[b] += acc.w
-                self.arm[b] += acc.arm
+                t = acc.r.cross(acc.f)
+                out = ti.Vector([acc.f[0], acc.f[1], acc.f[2], t[0], t[1], t[2], acc.w,
+                                 acc.arm[0], acc.arm[1], acc.arm[2], 0.0, 0.0])
+        return out
+
+    @ti.func
+    def _add_contact(self, b, p):
+        self.F[b] += ti.Vector([p[0], p[1], p[2]])
+        self.tau[b] += ti.Vector([p[3], p[4], p[5]])
+        self.W[b] += p[6]
+        self.arm[b] += ti.Vector([p[7], p[8], p[9]])
 
     @ti.kernel
-    def _integrate_bodies(self, dt: ti.f32):
-        """Symplectic Euler of P and L with the held fluid force and the sub-step's contact
-        force (:mod:`icemelt.rigid.integrate`); the next sub-step's inv_share."""
+    def _substep(self, dt: ti.f32, last: ti.i32):
+        """One sub-step: the contact force and torque per body, contact weights and
+        moment arms (in the order of :mod:`icemelt.rigid.sums`); symplectic Euler of P
+        and L with the held fluid force and the sub-step's contact force
+        (:mod:`icemelt.rigid.integrate`) and the next sub-step's inv_share; then the
+        rigid placement x_i = c + R r0_i, v_i = v + w x (x_i - c), on the last sub-step
+        with the NaN/inf and escape checks and max |v|^2 for the step guard. Before the
+        last sub-step only the contact candidates are placed: no other particle is read
+        until then."""
+        runs = self.sums.n_runs[None]
+        self.sums.sum_runs(self._contact_value, runs, dt)
+        self.sums.add_runs(self._add_contact, runs)
         for t in range(self.counter[LIVE_BODIES]):
             b = self.live[t]
             if self.mass[b] > 0.0:
@@ -218,21 +239,15 @@ class BodyMotion:
             self.tau[b] = ti.Vector([0.0, 0.0, 0.0])
             self.W[b] = 0.0
             self.arm[b] = ti.Vector([0.0, 0.0, 0.0])
-
-    @ti.kernel
-    def _place_particles(self, last: ti.i32):
-        """x_i = c + R r0_i, v_i = v + w x (x_i - c); on the last sub-step the NaN/inf and
-        escape checks and max |v|^2 for the step guard. Before the last sub-step only the
-        contact candidates are placed: no other particle is read until then."""
         lo = ti.Vector(ti.static(self._escape_lo))
         hi = ti.Vector(ti.static(self._escape_hi))
         count = self.n_touching[None]
         if last:
-            count = self.n_members[None]
+            count = self.sums.n_members[None]
         for t in range(count):
             i = self.touching[t]
             if last:
-                i = self.members[t]
+                i = self.sums.members[t]
             b = self.particles.attrs.body[i]
             c = self.com[b]
             x = c + self.R[b] @ self.particles.attrs.r0[i]
@@ -254,18 +269,14 @@ class BodyMotion:
                 self.guard.max_bits(V2_RIGID, v.dot(v))
 
     def advance(self, n: int, dt: float, stamp: int) -> None:
-        """Exposed faces of the solid particles near ice; the fluid force per body; then
-        ``params.substeps(dt)`` sub-steps of contacts, body integration and rigid placement."""
-        self._mark_near(n, stamp)
-        self._exposed_faces()
-        self._begin_step()
-        self._sum_fluid(n)
+        """Contact candidates, exposed faces and the fluid force per body; then
+        ``params.substeps(dt)`` sub-steps of contacts, body integration and rigid
+        placement, a kernel each."""
+        self._prepare(n, stamp)
         k = self.params.substeps(dt)
         h = dt / k
         for s in range(k):
-            self._sum_contacts(h)
-            self._integrate_bodies(h)
-            self._place_particles(int(s == k - 1))
+            self._substep(h, int(s == k - 1))
         self.last_dt = dt
 
     def contact_forces(self):
