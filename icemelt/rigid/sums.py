@@ -26,8 +26,8 @@ import taichi as ti
 
 #: Particles (and members) each thread of the blocked prefix sums walks serially.
 SCAN_BLOCK = 1024
-#: Most members in one run; a multiple of nothing in particular, small enough that a
-#: body of a few thousand particles gives the threads tens of runs.
+#: Most members in one run: small enough that a body of a few thousand particles gives
+#: the threads tens of runs, large enough that the serial pass over the runs is short.
 RUN = 256
 #: Width of a run's partial sum (the widest sum: angular momentum and inertia).
 WIDTH = 12
