@@ -43,9 +43,8 @@ import taichi as ti
 
 from icemelt import runtime
 from icemelt.core.candidates import CandidateLists
+from icemelt.core.scan import SCAN_BLOCK, block_offsets, block_ranks, scan_blocks
 
-# Number of cells each thread of the blocked prefix sum scans serially.
-_SCAN_BLOCK = 1024
 
 
 def lattice_neighbor_count(ratio: float) -> int:
@@ -117,7 +116,7 @@ class NeighborGrid(CandidateLists):
         if self.n_cells > 2**31 - 2:
             raise ValueError(f"neighbour grid of {self.n_cells} cells is too large")
         self.capacity = int(capacity)
-        self.n_blocks = int(math.ceil(self.n_cells / _SCAN_BLOCK))
+        self.n_blocks = scan_blocks(self.n_cells)
         self.cell_start = ti.field(ti.i32, self.n_cells + 1)
         self.cell_count = ti.field(ti.i32, self.n_cells)
         self.block_sum = ti.field(ti.i32, self.n_blocks + 1)
@@ -167,27 +166,18 @@ class NeighborGrid(CandidateLists):
             self.key[i] = k
             self.slot[i] = ti.atomic_add(self.cell_count[k], 1)
 
+    @ti.func
+    def _cell_count(self, c):
+        return self.cell_count[c]
+
     @ti.kernel
     def _scan(self):
-        # Blocked exclusive prefix sum: serial inside blocks, parallel over blocks.
-        for b in range(self.n_blocks):
-            s = 0
-            lo = b * _SCAN_BLOCK
-            hi = ti.min(lo + _SCAN_BLOCK, self.n_cells)
-            for c in range(lo, hi):
-                self.cell_start[c] = s
-                s += self.cell_count[c]
-            self.block_sum[b] = s
-        ti.loop_config(serialize=True)
-        for b in range(1):
-            s = 0
-            for k in range(self.n_blocks):
-                t = self.block_sum[k]
-                self.block_sum[k] = s
-                s += t
-            self.cell_start[self.n_cells] = s
+        # blocked exclusive prefix sum of the cell counts (icemelt.core.scan)
+        block_ranks(self.n_cells, self._cell_count, self.cell_start, self.block_sum)
+        block_offsets(self.n_cells, self.block_sum)
+        self.cell_start[self.n_cells] = self.block_sum[self.n_blocks]
         for c in range(self.n_cells):
-            self.cell_start[c] += self.block_sum[c // _SCAN_BLOCK]
+            self.cell_start[c] += self.block_sum[c // SCAN_BLOCK]
 
     @ti.kernel
     def _place(self, n: ti.i32):

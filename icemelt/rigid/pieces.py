@@ -14,19 +14,15 @@ Body indices are kept for life: the largest piece of a body (ties: the lowest ro
 keeps the body's index, every other piece takes the next free index, in root order.
 The last body slot (``capacity - 1``) collects refrozen ice that touches no body: all of
 its pieces take new indices.
-That order comes from a blocked exclusive prefix sum over the particles (serial
-inside blocks of ``SCAN_BLOCK`` particles, parallel over blocks), so no kernel walks
-all particles on one thread.
+That order comes from a blocked exclusive prefix sum over the particles
+(:mod:`icemelt.core.scan`), so no kernel walks all particles on one thread.
 """
-import math
-
 import taichi as ti
 
+from icemelt.core.scan import SCAN_BLOCK, block_offsets, block_ranks, scan_blocks
 from icemelt.core.state import KIND_ICE
 
 LabelAcc = ti.types.struct(l=ti.i32, b=ti.i32)
-#: Particles each thread of the blocked prefix sum walks serially.
-SCAN_BLOCK = 1024
 #: Slots of Pieces.counter.
 SWEEP_CHANGED, N_PIECES, DETACHED, NEXT_ID, LIVE_BODIES = range(5)
 
@@ -45,8 +41,7 @@ class Pieces:
         self.new_id = ti.field(ti.i32, n)    # body index of a root label
         self.piece = ti.field(ti.i32, n)     # particles of the piece rooted here
         self.rank = ti.field(ti.i32, n)      # new pieces before this root (prefix sum)
-        self.n_blocks = int(math.ceil(n / SCAN_BLOCK))
-        self.block_sum = ti.field(ti.i32, self.n_blocks)
+        self.block_sum = ti.field(ti.i32, scan_blocks(n) + 1)
         self.best = ti.field(ti.i32, capacity)    # largest piece of a body
         self.winner = ti.field(ti.i32, capacity)  # its root; it keeps the body index
         self.counter = ti.field(ti.i32, 8)        # slots above
@@ -125,25 +120,12 @@ class Pieces:
         return new
 
     @ti.kernel
-    def _scan_blocks(self, n: ti.i32):
-        for blk in range(self.n_blocks):
-            s = 0
-            for i in range(blk * SCAN_BLOCK, ti.min((blk + 1) * SCAN_BLOCK, n)):
-                self.rank[i] = s
-                s += self._is_new_root(i)
-            self.block_sum[blk] = s
-
-    @ti.kernel
-    def _scan_totals(self, next_id: ti.i32):
-        # serial over blocks (n / SCAN_BLOCK entries), not over particles
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            s = 0
-            for blk in range(self.n_blocks):
-                t = self.block_sum[blk]
-                self.block_sum[blk] = s
-                s += t
-            self.counter[NEXT_ID] = next_id + s
+    def _scan(self, n: ti.i32, next_id: ti.i32):
+        """The new pieces before each root (rank and block_sum); counter[NEXT_ID] the
+        first index free after them."""
+        block_ranks(n, self._is_new_root, self.rank, self.block_sum)
+        block_offsets(n, self.block_sum)
+        self.counter[NEXT_ID] = next_id + self.block_sum[(n + SCAN_BLOCK - 1) // SCAN_BLOCK]
 
     @ti.kernel
     def _ids(self, n: ti.i32, next_id: ti.i32):
@@ -181,6 +163,5 @@ class Pieces:
         self._count_members(n)
         self._largest(n)
         self._winners(n)
-        self._scan_blocks(n)
-        self._scan_totals(next_id)
+        self._scan(n, next_id)
         self._ids(n, next_id)

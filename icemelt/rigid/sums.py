@@ -10,7 +10,7 @@ followed the threads' timing: two runs of a rigid scene on two threads drifted a
 Here the sums have an order of their own, the same on any number of threads:
 
   1. ``members``: the particles of bodies in index order (a blocked exclusive prefix
-     sum: serial inside blocks of ``SCAN_BLOCK`` particles, parallel over blocks);
+     sum, :mod:`icemelt.core.scan`);
   2. runs: the members cut where the body changes and every ``RUN`` members, so a run
      is a stretch of one body (a body's particles sit together, sorted by cell);
   3. each run is summed serially in member order, the runs in parallel (``part``);
@@ -20,12 +20,10 @@ Step 4 adds as many values as there are runs (a few per body), not per particle.
 The functions are ``ti.func`` loops meant for the top level of a kernel: each loop
 runs as its own parallel pass (step 4 serially), so one kernel holds all of them.
 """
-import math
-
 import taichi as ti
 
-#: Particles (and members) each thread of the blocked prefix sums walks serially.
-SCAN_BLOCK = 1024
+from icemelt.core.scan import SCAN_BLOCK, block_offsets, block_ranks, scan_blocks
+
 #: Most members in one run: small enough that a body of a few thousand particles gives
 #: the threads tens of runs, large enough that the serial pass over the runs is short.
 RUN = 256
@@ -45,27 +43,18 @@ class BodySums:
         self.n_members = ti.field(ti.i32, ())
         self.n_runs = ti.field(ti.i32, ())
         self.rank = ti.field(ti.i32, max(1, n))    # scratch of the prefix sums
-        self._n_blocks = int(math.ceil(max(1, n) / SCAN_BLOCK))
-        self.block_sum = ti.field(ti.i32, self._n_blocks + 1)
+        self.block_sum = ti.field(ti.i32, scan_blocks(n) + 1)
         runs = most + most // RUN + 2
         self.run_start = ti.field(ti.i32, runs + 1)
         self.part = ti.Vector.field(WIDTH, ti.f32, runs)
 
     @ti.func
-    def _scan_totals(self, blocks, total: ti.template()):
-        """Exclusive scan of block_sum[0 .. blocks) in place; the sum into ``total``."""
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            s = 0
-            for blk in range(blocks):
-                t = self.block_sum[blk]
-                self.block_sum[blk] = s
-                s += t
-            total[None] = s
-
-    @ti.func
     def _body(self, i):
         return self.particles.attrs.body[i]
+
+    @ti.func
+    def _is_member(self, i):
+        return ti.select(self._body(i) >= 0, 1, 0)
 
     @ti.func
     def _starts_run(self, k):
@@ -78,24 +67,17 @@ class BodySums:
     @ti.func
     def list_members(self, n):
         """``members`` and the runs of the particles i < n with body >= 0."""
-        for blk in range((n + SCAN_BLOCK - 1) // SCAN_BLOCK):
-            s = 0
-            for i in range(blk * SCAN_BLOCK, ti.min((blk + 1) * SCAN_BLOCK, n)):
-                self.rank[i] = s
-                s += ti.select(self._body(i) >= 0, 1, 0)
-            self.block_sum[blk] = s
-        self._scan_totals((n + SCAN_BLOCK - 1) // SCAN_BLOCK, self.n_members)
+        block_ranks(n, self._is_member, self.rank, self.block_sum)
+        block_offsets(n, self.block_sum)
+        self.n_members[None] = self.block_sum[(n + SCAN_BLOCK - 1) // SCAN_BLOCK]
         for i in range(n):
             if self._body(i) >= 0:
                 self.members[self.block_sum[i // SCAN_BLOCK] + self.rank[i]] = i
-        for blk in range((self.n_members[None] + SCAN_BLOCK - 1) // SCAN_BLOCK):
-            s = 0
-            for k in range(blk * SCAN_BLOCK, ti.min((blk + 1) * SCAN_BLOCK, self.n_members[None])):
-                self.rank[k] = s
-                s += self._starts_run(k)
-            self.block_sum[blk] = s
-        self._scan_totals((self.n_members[None] + SCAN_BLOCK - 1) // SCAN_BLOCK, self.n_runs)
-        for k in range(self.n_members[None]):
+        m = self.n_members[None]
+        block_ranks(m, self._starts_run, self.rank, self.block_sum)
+        block_offsets(m, self.block_sum)
+        self.n_runs[None] = self.block_sum[(m + SCAN_BLOCK - 1) // SCAN_BLOCK]
+        for k in range(m):
             if self._starts_run(k):
                 self.run_start[self.block_sum[k // SCAN_BLOCK] + self.rank[k]] = k
         self.run_start[self.n_runs[None]] = self.n_members[None]
