@@ -7,6 +7,9 @@ A pass (the heat pass, :class:`icemelt.thermal.heat.HeatSolver`, and the force p
 :class:`icemelt.sph.wcsph.WCSPH`) holds the list of its enabled terms and, at compile
 time, calls every term at each point of its neighbour walk:
 
+``publish(i, dt)``
+    once per particle before any walk of the pass, in a loop of its own: what the
+    particle's neighbours read of it this step (heat pass only);
 ``start(i, acc)``
     once per particle before its neighbour walk;
 ``pair(i, j, r_vec, r2, acc)``
@@ -99,6 +102,10 @@ class Term:
 
     @ti.func
     def reset(self):
+        pass
+
+    @ti.func
+    def publish(self, i, dt):
         pass
 
     @ti.func

@@ -122,7 +122,7 @@ class Simulation:
                                          melting_point=model.thermal.phase.t_melt)
         self.sph = WCSPH(self.particles, self.grid, self.params, self.materials, self.guard,
                          heat=self.heat, conduct=not scene.sph.frozen,
-                         heat_alone=self._heat_alone(model))
+                         heat_alone=self._heat_alone(model), force_alone=self._force_alone(model))
         if model.rigid is not None:
             can_freeze = self.built.counts["water"] if model.thermal.phase.refreezing else 0
             self.rigid = RigidBodies(self.particles, self.grid, model.rigid,
@@ -166,6 +166,15 @@ class Simulation:
         free = (p.obj >= 0) & ((p.flags & (FLAG_FIXED_T | FLAG_INSULATED)) == 0)
         return bool((free & (p.kind == KIND_SOLID)).any() or model.rigid is None
                     or model.thermal.phase.refreezing)
+
+    @staticmethod
+    def _force_alone(model) -> bool:
+        """Whether a particle can feel a force without conducting, so that the force
+        pass needs its walk of the force terms alone: fluid or ice (which may melt, or
+        be rigid) held at its temperature or insulated."""
+        p = model.built.particles
+        still = (p.obj < 0) | ((p.flags & (FLAG_FIXED_T | FLAG_INSULATED)) != 0)
+        return bool((still & (p.kind != KIND_SOLID)).any())
 
     # -- stages ------------------------------------------------------------------------
     def _neighbors(self):

@@ -86,6 +86,35 @@ def lap_factor(r_vec, r2, grad, h: ti.template()):
     return 2.0 * r_vec.dot(grad) / (r2 + ti.static(0.01 * h * h))
 
 
+@ti.func
+def cubic_grad_masked(r_vec, r2, h: ti.template()):
+    """:func:`cubic_grad` from r_vec and r^2, without branches (1/m^4): zero at
+    r = 0 and r >= h, as there; for loops whose neighbours are a coin toss between the
+    kernel's two pieces."""
+    r = ti.sqrt(r2)
+    q = r * ti.static(1.0 / h)
+    inner = ti.static(_l(h)) * q * (3.0 * q - 2.0)
+    d = ti.max(1.0 - q, 0.0)
+    dwdq = ti.select(q <= 0.5, inner, -ti.static(_l(h)) * d * d)
+    scale = ti.select(r > ti.static(1e-9 * h), dwdq * ti.static(1.0 / h) / r, 0.0)
+    return scale * r_vec
+
+
+@ti.func
+def lap_factor_of(r2, h: ti.template()):
+    """:func:`lap_factor` from r^2 alone, without branches (1/m^5): with grad W =
+    (dW/dq / (h r)) r_vec, r_ij . grad W_ij = r dW/dq / h, so the factor is
+    2 r (dW/dq) / (h (r^2 + 0.01 h^2)); zero at r = 0 and r >= h. For loops whose
+    neighbours are a coin toss between the kernel's two pieces (no branch to
+    mispredict, and the loop vectorises)."""
+    r = ti.sqrt(r2)
+    q = r * ti.static(1.0 / h)
+    inner = ti.static(_l(h)) * q * (3.0 * q - 2.0)
+    d = ti.max(1.0 - q, 0.0)
+    dwdq = ti.select(q <= 0.5, inner, -ti.static(_l(h)) * d * d)
+    return (2.0 * ti.static(1.0 / h)) * r * dwdq / (r2 + ti.static(0.01 * h * h))
+
+
 def cubic_np(r, h: float) -> np.ndarray:
     q = np.asarray(r, dtype=np.float64) / h
     w = np.where(q <= 0.5, 6.0 * q ** 3 - 6.0 * q ** 2 + 1.0, 2.0 * np.clip(1.0 - q, 0.0, None) ** 3)

@@ -47,13 +47,14 @@ class Viscosity(Term, name="viscosity", stage="forces", always=True,
 
     @ti.func
     def pair(self, i, j, r_vec, r2, acc: ti.template()):
+        # no branch (the force loop vectorises): selects on j's kind
         kind_j = acc.kind_j
-        mu_j = self.mat.mu[kind_j]
-        v_j = self.particles.state.v[j]
-        if kind_j == KIND_SOLID or kind_j == KIND_ICE:
-            mu_j = acc.mu        # no-slip wall: the fluid's own viscosity
-            if ti.static(not self.rigid) or kind_j == KIND_SOLID:
-                v_j = ti.Vector([0.0, 0.0, 0.0])
+        wall = kind_j == KIND_SOLID or kind_j == KIND_ICE
+        mu_j = ti.select(wall, acc.mu, self.mat.mu[kind_j])   # no-slip: the fluid's own
+        still = kind_j == KIND_SOLID
+        if ti.static(not self.rigid):
+            still = wall
+        v_j = ti.select(still, 0.0, 1.0) * self.particles.state.v[j]
         acc.f += pair_mean_viscous_force(acc.mu, mu_j, acc.vol, acc.vol_j, acc.v - v_j,
                                          r_vec, r2, acc.grad, ti.static(self.h))
 

@@ -24,8 +24,11 @@ air). This module holds the passes: density and pressure, the boundary pressure,
 force walk and integration.
 
 The force walk also carries the heat pass (``conduct``: every scene whose fluid moves),
-so each neighbour list is read once per step for both (docs/architecture.md, "The step");
-integration is :mod:`icemelt.sph.integrate`.
+so each neighbour list is read once per step for both (docs/architecture.md, "The
+step"). Every pair task is written without branches on the neighbour (selects on its
+kind, the kernel gradient's branch-free form), so the compiler vectorises the walk;
+the heat terms' conductivities that depend on the step are published per particle
+before it (``Term.publish``). Integration is :mod:`icemelt.sph.integrate`.
 """
 from dataclasses import dataclass
 from typing import Tuple
@@ -37,7 +40,7 @@ from icemelt.core.state import KIND_AIR, KIND_ICE
 from icemelt.core.terms import Term, TermContext, accumulator
 from icemelt.sph.air import Buoyancy, ReferenceWeight, air_rest_density, buoyancy_acceleration, reference_lift
 from icemelt.sph.integrate import Integration
-from icemelt.sph.kernels import cubic, cubic_grad, cubic_masked
+from icemelt.sph.kernels import cubic, cubic_grad_masked, cubic_masked
 from icemelt.sph.pressure import Pressure, linear_eos
 from icemelt.sph.viscosity import Viscosity
 
@@ -104,15 +107,19 @@ class WCSPH(Integration):
     max |a|^2, max |v|^2 and the count of NaN/inf particles into the step guard
     (:class:`icemelt.core.guard.StepGuard`), which the solver reads once per step.
     ``heat`` (optional): ``heat.prepare(i)`` in the density pass; with ``conduct`` the
-    force pass walks its terms."""
+    force walk walks its terms too (module docstring); ``heat_alone`` / ``force_alone``:
+    a particle can conduct without feeling a force / feel a force without conducting,
+    so the kernel holds a walk of the heat terms alone / of the force terms alone (each
+    is compiled only where the scene can need it)."""
 
     def __init__(self, particles, grid, params: SPHParams, materials, guard, heat=None,
-                 conduct: bool = False, heat_alone: bool = True):
+                 conduct: bool = False, heat_alone: bool = True, force_alone: bool = True):
         self.particles = particles
         self.heat = heat
         self._has_heat = heat is not None
-        self.conducts = bool(conduct) and heat is not None   # the force walk conducts too
-        self._heat_alone = bool(heat_alone)   # with a walk of the heat terms alone
+        self.conducts = bool(conduct) and heat is not None   # the force kernel conducts too
+        self._heat_alone = bool(heat_alone)
+        self._force_alone = bool(force_alone) or not self.conducts
         self.grid = grid
         self.params = params
         self.mat = materials
@@ -146,7 +153,6 @@ class WCSPH(Integration):
             for key, dtype in heat.pass_fields.items():   # vol, kind: the same in both
                 if fields.setdefault(key, dtype) != dtype:
                     raise ValueError(f"the force and heat passes declare {key!r} differently")
-            fields["hot"] = ti.i32                         # this particle conducts
             terms += heat.terms
         self.ForceAcc = accumulator(fields, terms)
         self._make_tasks()
@@ -202,39 +208,42 @@ class WCSPH(Integration):
 
         @ti.func
         def force_task(i, j, r_vec, r2, acc: ti.template()):
-            if r2 > 0.0:
-                acc.kind_j = particles.attrs.kind[j]
-                acc.vol_j = particles.vol[j]
-                grad = kappa * cubic_grad(r_vec, ti.sqrt(r2), h)
-                if acc.kind_j == KIND_AIR:
-                    grad *= acc.s_air   # heavy air on water (module docstring)
-                acc.grad = grad
-                for term in ti.static(terms):
-                    term.pair(i, j, r_vec, r2, acc)
-            if ti.static(self.conducts):
-                if acc.hot:
-                    self.heat.pair(i, j, r_vec, r2, acc)
+            # no branch (the loop vectorises): i itself (r = 0) has a zero gradient
+            acc.kind_j = particles.attrs.kind[j]
+            acc.vol_j = particles.vol[j]
+            grad = kappa * cubic_grad_masked(r_vec, r2, h)
+            acc.grad = ti.select(acc.kind_j == KIND_AIR, acc.s_air, 1.0) * grad   # heavy air
+            for term in ti.static(terms):
+                term.pair(i, j, r_vec, r2, acc)
 
         @ti.func
         def ice_force_task(i, j, r_vec, r2, acc: ti.template()):
             # the fluid -> ice half of force_task's boundary pair, with the signs of
             # r_vec and grad reversed, so the pair forces cancel (momentum conserved)
+            # no branch: the gradient is zero for j = i and for j that does not move
             kind_j = particles.attrs.kind[j]
-            if r2 > 0.0 and self._moves(kind_j):
-                acc.kind_j = kind_j
-                acc.vol_j = particles.vol[j]
-                grad = kappa * cubic_grad(r_vec, ti.sqrt(r2), h)
-                if kind_j == KIND_AIR:
-                    grad *= acc.s_air   # heavy air on ice (module docstring)
-                acc.grad = grad
-                for term in ti.static(ice_terms):
-                    term.ice_pair(i, j, r_vec, r2, acc)
-            if ti.static(self.conducts):
-                if acc.hot:
-                    self.heat.pair(i, j, r_vec, r2, acc)
+            acc.kind_j = kind_j
+            acc.vol_j = particles.vol[j]
+            grad = kappa * cubic_grad_masked(r_vec, r2, h)
+            scale = ti.select(kind_j == KIND_AIR, acc.s_air, 1.0)   # heavy air on ice
+            acc.grad = ti.select(self._moves(kind_j), scale, 0.0) * grad
+            for term in ti.static(ice_terms):
+                term.ice_pair(i, j, r_vec, r2, acc)
+
+        @ti.func
+        def force_heat_task(i, j, r_vec, r2, acc: ti.template()):
+            force_task(i, j, r_vec, r2, acc)
+            self.heat.pair_task(i, j, r_vec, r2, acc)
+
+        @ti.func
+        def ice_force_heat_task(i, j, r_vec, r2, acc: ti.template()):
+            ice_force_task(i, j, r_vec, r2, acc)
+            self.heat.pair_task(i, j, r_vec, r2, acc)
 
         self._force_task = force_task
         self._ice_force_task = ice_force_task
+        self._force_heat_task = force_heat_task
+        self._ice_force_heat_task = ice_force_heat_task
 
     @ti.func
     def needs_list(self, i):
@@ -334,17 +343,24 @@ class WCSPH(Integration):
                 self.particles.p[i] = p
 
     @ti.func
-    def _walk(self, i, task: ti.template(), acc: ti.template(), hot, dt, air):
-        """i's neighbour walk with ``task``; with :attr:`conducts` and ``hot`` the heat
-        pass's begin and end around it (the task calls its pairs when ``acc.hot``)."""
+    def _walk(self, i, acc: ti.template(), hot, dt, air, alone: ti.template(), with_heat: ti.template()):
+        """i's neighbour walk: with :attr:`conducts` and ``hot`` the task ``with_heat``
+        between the heat pass's begin and end, else ``alone`` (compiled only where a
+        particle can feel a force without conducting, ``force_alone``)."""
         if ti.static(self.conducts):
-            acc.hot = hot
-            if hot:
+            if ti.static(self._force_alone):
+                if hot:
+                    self.heat.begin(i, acc, dt, air)
+                    self.grid.for_each_neighbor(i, self.particles.state.x, with_heat, acc)
+                    self.heat.end(i, acc, dt)
+                else:
+                    self.grid.for_each_neighbor(i, self.particles.state.x, alone, acc)
+            else:
                 self.heat.begin(i, acc, dt, air)
-        self.grid.for_each_neighbor(i, self.particles.state.x, task, acc)
-        if ti.static(self.conducts):
-            if hot:
+                self.grid.for_each_neighbor(i, self.particles.state.x, with_heat, acc)
                 self.heat.end(i, acc, dt)
+        else:
+            self.grid.for_each_neighbor(i, self.particles.state.x, alone, acc)
 
     def forces(self, n: int, dt: float = 0.0, air: float = 1.0) -> None:
         """:meth:`_forces`; the heat pass's step ``dt`` (s) and air-air share ``air``."""
@@ -355,43 +371,48 @@ class WCSPH(Integration):
         """Acceleration of every fluid particle: the force terms' pair sums over its mass,
         gravity and the per-particle terms' accelerations. With rigid ice, also of every
         ice particle in a body: the force of the fluid on it over its mass, plus gravity
-        (the rigid stage sums m a per body). With :attr:`conducts`, the heat pass too."""
+        (the rigid stage sums m a per body). With :attr:`conducts`, the heat pass too,
+        after a loop in which every particle publishes what its neighbours read of it."""
         self.guard.reset(A2_FLUID)
         if ti.static(self.conducts):
             self.heat.reset()
+            for i in range(n):
+                self.heat.publish(i, dt)
         g = ti.Vector(ti.static(self.params.gravity))
         for i in range(n):
             kind = self.particles.attrs.kind[i]
             a = ti.Vector([0.0, 0.0, 0.0])
-            hot = 0
+            hot = False
             if ti.static(self.conducts):
-                hot = ti.select(self.heat.takes(i), 1, 0)
-            walked = 0   # 1 once a walk below ran
+                hot = self.heat.takes(i)
+            walked = False
             if self._moves(kind):
                 s_air = 1.0
                 if kind != KIND_AIR:
                     s_air = ti.static(self.params.air_force_scale)
                 acc = self.ForceAcc(v=self.particles.state.v[i], p=self.particles.p[i], vol=self.particles.vol[i],
                                     mu=self.mat.mu[kind], s_air=s_air, kind=kind)
-                self._walk(i, self._force_task, acc, hot, dt, air)
+                self._walk(i, acc, hot, dt, air, self._force_task, self._force_heat_task)
                 a = acc.f / self.particles.attrs.m[i] + g
                 for term in ti.static(self._accel_terms):
                     a += term.finish(i, acc)
                 self.guard.max_bits(A2_FLUID, a.dot(a))
-                walked = 1
-            if ti.static(self.params.rigid):
-                if walked == 0 and kind == KIND_ICE and self.particles.attrs.body[i] >= 0:
+                walked = True
+            elif ti.static(self.params.rigid):
+                if kind == KIND_ICE and self.particles.attrs.body[i] >= 0:
                     acc = self.ForceAcc(v=self.particles.state.v[i], p=self.particles.p[i], vol=self.particles.vol[i],
                                         mu=0.0, s_air=ti.static(self.params.air_force_scale),
                                         kind=kind)
-                    self._walk(i, self._ice_force_task, acc, hot, dt, air)
+                    self._walk(i, acc, hot, dt, air, self._ice_force_task, self._ice_force_heat_task)
                     a = acc.f / self.particles.attrs.m[i] + g
-                    walked = 1
+                    walked = True
             if ti.static(self.conducts):
                 if ti.static(self._heat_alone):   # conducts, feels no force
-                    if walked == 0 and hot:
-                        acc = self.ForceAcc(kind=kind)
-                        self._walk(i, self.heat.pair_task, acc, hot, dt, air)
-                if hot == 0:
+                    if hot and not walked:
+                        acc = self.heat.Acc(T=0.0)
+                        self.heat.begin(i, acc, dt, air)
+                        self.grid.for_each_neighbor(i, self.particles.state.x, self.heat.pair_task, acc)
+                        self.heat.end(i, acc, dt)
+                if not hot:
                     self.heat.idle(i)
             self.particles.a[i] = a

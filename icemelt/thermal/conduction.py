@@ -21,7 +21,7 @@ import taichi as ti
 from icemelt.core.state import KIND_AIR
 from icemelt.core.terms import Term
 from icemelt.core.timestep import HEAT_DT_COEFF
-from icemelt.sph.kernels import cubic_grad, lap_factor
+from icemelt.sph.kernels import lap_factor_of
 
 
 def enhancement_bound(dt: float, spacing: float, alpha: float) -> float:
@@ -46,6 +46,12 @@ def harmonic_mean(k_i, k_j):
 
 
 @ti.func
+def harmonic_mean_of(k_i, k_j):
+    """:func:`harmonic_mean` without a branch (the same value)."""
+    return ti.select(k_i > 0.0 and k_j > 0.0, 2.0 * k_i * k_j / (k_i + k_j), 0.0)
+
+
+@ti.func
 def pair_heat_flow(vol_i, vol_j, k_ij, T_i, T_j, lap_f):
     """Heat flowing into i from j (W): V_i V_j k_ij (T_i - T_j) F_ij."""
     return (vol_i * vol_j) * k_ij * (T_i - T_j) * lap_f
@@ -59,7 +65,7 @@ class Conduction(Term, name="conduction", stage="heat",
     of air against other kinds (:mod:`icemelt.thermal.heat`, ``air.interface``): a term
     of the heat pass (:mod:`icemelt.core.terms`). Always on when heat is; its
     time-step limit is the heat-diffusion one of :mod:`icemelt.core.timestep`."""
-    fields = {"q": ti.f32, "q_air": ti.f32, "k": ti.f32, "e": ti.f32, "touch": ti.i32}
+    fields = {"q": ti.f32, "q_air": ti.f32, "k": ti.f32, "k_face": ti.f32, "touch": ti.i32}
 
     @classmethod
     def params_of(cls, scene, ctx):
@@ -73,6 +79,10 @@ class Conduction(Term, name="conduction", stage="heat",
         self._half_s = 0.5 * float(params.spacing)
         self._sqrt_pi_alpha = math.sqrt(math.pi * alpha)
         self._cap_dt = HEAT_DT_COEFF * float(params.spacing) ** 2 / (2.0 * alpha)  # E dt <= this
+        if params.interface:
+            # each particle's conductivity against another kind this step: k E for air,
+            # k for the rest (:meth:`publish`)
+            self.k_face = ti.field(ti.f32, heat.particles.n)
 
     @ti.func
     def enhancement(self, tc, dt):
@@ -83,37 +93,40 @@ class Conduction(Term, name="conduction", stage="heat",
         return ti.min(ti.max(1.0, self._half_s * inv_delta), ti.max(self._cap_dt / dt, 1.0))
 
     @ti.func
+    def publish(self, i, dt):
+        if ti.static(self.params.interface):
+            k = self.particles.k_cond[i]
+            if self.particles.attrs.kind[i] == KIND_AIR:
+                k *= self.enhancement(self.particles.state.contact_age[i], dt)
+            self.k_face[i] = k
+
+    @ti.func
     def start(self, i, acc: ti.template()):
         acc.k = self.particles.k_cond[i]
-        acc.e = 1.0
+        acc.k_face = acc.k
         if ti.static(self.params.interface):
-            if acc.kind == KIND_AIR:
-                acc.e = self.enhancement(self.particles.state.contact_age[i], acc.dt)
+            acc.k_face = self.k_face[i]
 
     @ti.func
     def pair(self, i, j, r_vec, r2, acc: ti.template()):
-        both_air = False   # air against air: on the slower clock (icemelt.thermal.heat)
+        # no branch: the pair's kinds choose the conductivities and the sum (the loop
+        # vectorises); air against air goes to q_air, on the slower clock
+        # (icemelt.thermal.heat), every other pair to q
+        kind_j = self.particles.attrs.kind[j]
+        both_air = acc.kind == KIND_AIR and kind_j == KIND_AIR
+        k_i = acc.k
+        k_j = self.particles.k_cond[j]
+        if ti.static(self.params.interface):   # k E on the air's side against other kinds
+            k_i = ti.select(both_air, k_i, acc.k_face)
+            k_j = ti.select(both_air, k_j, self.k_face[j])
+            acc.touch |= ti.cast(acc.kind == KIND_AIR and kind_j != KIND_AIR and r2 > 0.0, ti.i32)
+        flow = pair_heat_flow(acc.vol, self.particles.vol[j], harmonic_mean_of(k_i, k_j), acc.T,
+                              self.particles.state.T[j], lap_factor_of(r2, ti.static(self.h)))
         if ti.static(self.params.air_every > 1):
-            both_air = acc.kind == KIND_AIR and self.particles.attrs.kind[j] == KIND_AIR
-        if r2 > 0.0 and (not both_air or acc.air > 0.0):
-            k_i = acc.k
-            k_j = self.particles.k_cond[j]
-            if ti.static(self.params.interface):
-                kind_j = self.particles.attrs.kind[j]
-                if acc.kind == KIND_AIR and kind_j != KIND_AIR:
-                    k_i *= acc.e
-                    acc.touch = 1
-                elif kind_j == KIND_AIR and acc.kind != KIND_AIR:
-                    k_j *= self.enhancement(self.particles.state.contact_age[j], acc.dt)
-            k_ij = harmonic_mean(k_i, k_j)
-            if k_ij > 0.0:
-                grad = cubic_grad(r_vec, ti.sqrt(r2), ti.static(self.h))
-                flow = pair_heat_flow(acc.vol, self.particles.vol[j], k_ij, acc.T, self.particles.state.T[j],
-                                      lap_factor(r_vec, r2, grad, ti.static(self.h)))
-                if both_air:
-                    acc.q_air += flow
-                else:
-                    acc.q += flow
+            acc.q_air += ti.select(both_air, flow, 0.0)
+            acc.q += ti.select(both_air, 0.0, flow)
+        else:
+            acc.q += flow
 
     @ti.func
     def finish(self, i, acc: ti.template()):

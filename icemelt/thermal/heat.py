@@ -188,6 +188,13 @@ class HeatSolver:
                 and self.particles.attrs.flags[i] & (FLAG_FIXED_T | FLAG_INSULATED) == 0)
 
     @ti.func
+    def publish(self, i, dt):
+        """What particle i's neighbours read of it this step, every term's (a loop of its
+        own before the walks)."""
+        for term in ti.static(self.terms):
+            term.publish(i, dt)
+
+    @ti.func
     def reset(self):
         for term in ti.static(self.terms):
             term.reset()
@@ -229,6 +236,8 @@ class HeatSolver:
         otherwise the force pass walks it, :mod:`icemelt.sph.wcsph`): for every particle
         that :meth:`takes` part, its terms over its neighbours."""
         self.reset()
+        for i in range(n):
+            self.publish(i, dt)
         for i in range(n):
             if self.takes(i):
                 acc = self.Acc(T=0.0)

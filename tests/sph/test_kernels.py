@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from icemelt.sph.kernels import (cubic, cubic_grad, cubic_grad_np, cubic_np,
-                                 lattice_kernel_sum)
+from icemelt.sph.kernels import (cubic, cubic_grad, cubic_grad_masked, cubic_grad_np, cubic_np,
+                                 lap_factor, lap_factor_of, lattice_kernel_sum)
 
 
 def _lattice(spacing, h):
@@ -74,3 +74,48 @@ def test_taichi_matches_numpy():
     assert np.allclose(w_out.to_numpy(), w_ref, rtol=1e-4, atol=1e-4 * w_ref.max())
     assert np.allclose(g_out.to_numpy(), g_ref, rtol=1e-3, atol=1e-4 * np.abs(g_ref).max())
     assert (w_ref[r >= h] == 0).all()
+
+
+def test_branch_free_forms_match_the_branching_ones():
+    """The branch-free gradient and Laplacian factor of the force and heat walks equal
+    cubic_grad and lap_factor (and the float64 twin) on both pieces of the kernel, at
+    r = 0 (zero, no NaN) and beyond h (zero). A wrong piece (q <= 0.5 swapped), a
+    missing 1/h or a lost guard at r = 0 each fail."""
+    h = 0.026
+    rng = np.random.default_rng(7)
+    r_vec = rng.uniform(-1.2 * h, 1.2 * h, size=(1024, 3)).astype(np.float32)
+    r_vec[0] = 0.0
+    r_vec[1] = (0.5 * h, 0.0, 0.0)
+    m = len(r_vec)
+    r_in = ti.Vector.field(3, ti.f32, m)
+    out = ti.Vector.field(3, ti.f32, (2, m))
+    lap = ti.field(ti.f32, (2, m))
+    r_in.from_numpy(r_vec)
+
+    @ti.kernel
+    def eval_k():
+        for i in range(m):
+            rv = r_in[i]
+            r2 = rv.dot(rv)
+            g = cubic_grad(rv, ti.sqrt(r2), h)
+            out[0, i] = g
+            out[1, i] = cubic_grad_masked(rv, r2, h)
+            lap[0, i] = lap_factor(rv, r2, g, h)
+            lap[1, i] = lap_factor_of(r2, h)
+
+    eval_k()
+    g, lf = out.to_numpy(), lap.to_numpy()
+    r = np.linalg.norm(r_vec.astype(np.float64), axis=1)
+    g_ref = cubic_grad_np(r_vec.astype(np.float64), h)
+    lap_ref = 2.0 * (r_vec * g_ref).sum(1) / (r * r + 0.01 * h * h)
+    scale = np.abs(g_ref).max()
+    assert np.isfinite(g).all() and np.isfinite(lf).all()
+    assert np.allclose(g[1], g[0], rtol=1e-5, atol=1e-6 * scale)
+    assert np.allclose(g[1], g_ref, rtol=1e-4, atol=1e-5 * scale)
+    assert np.allclose(lf[1], lf[0], rtol=1e-5, atol=1e-6 * np.abs(lap_ref).max())
+    assert np.allclose(lf[1], lap_ref, rtol=1e-4, atol=1e-5 * np.abs(lap_ref).max())
+    outside = r >= h
+    assert outside.sum() > 100 and (g[1][outside] == 0).all() and (lf[1][outside] == 0).all()
+    assert (g[1][0] == 0).all() and lf[1][0] == 0
+    inner = (r > 0) & (r <= 0.5 * h)
+    assert inner.sum() > 20 and (lf[1][inner] < 0).all()
