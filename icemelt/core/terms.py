@@ -90,6 +90,9 @@ class Term:
     docs: ClassVar[str] = ""
     #: accumulator fields this term keeps per particle: name -> Taichi type
     fields: ClassVar[Dict[str, object]] = {}
+    #: whether ``pair`` can change anything for an air particle i; a pass leaves the
+    #: terms that cannot out of its air particles' walks (fewer branches there)
+    air_pairs: ClassVar[bool] = True
 
     @classmethod
     def params_of(cls, scene, ctx: TermContext) -> Optional[Any]:

@@ -236,6 +236,11 @@ class WCSPH(Integration):
             self.heat.pair_task(i, j, r_vec, r2, acc)
 
         @ti.func
+        def force_heat_air_task(i, j, r_vec, r2, acc: ti.template()):
+            force_task(i, j, r_vec, r2, acc)
+            self.heat.air_pair_task(i, j, r_vec, r2, acc)
+
+        @ti.func
         def ice_force_heat_task(i, j, r_vec, r2, acc: ti.template()):
             ice_force_task(i, j, r_vec, r2, acc)
             self.heat.pair_task(i, j, r_vec, r2, acc)
@@ -243,6 +248,7 @@ class WCSPH(Integration):
         self._force_task = force_task
         self._ice_force_task = ice_force_task
         self._force_heat_task = force_heat_task
+        self._force_heat_air_task = force_heat_air_task
         self._ice_force_heat_task = ice_force_heat_task
 
     @ti.func
@@ -392,7 +398,14 @@ class WCSPH(Integration):
                     s_air = ti.static(self.params.air_force_scale)
                 acc = self.ForceAcc(v=self.particles.state.v[i], p=self.particles.p[i], vol=self.particles.vol[i],
                                     mu=self.mat.mu[kind], s_air=s_air, kind=kind)
-                self._walk(i, acc, hot, dt, air, self._force_task, self._force_heat_task)
+                if ti.static(self.conducts and self.heat.air_differs):
+                    # air: without the heat terms that act between other kinds only
+                    if kind == KIND_AIR:
+                        self._walk(i, acc, hot, dt, air, self._force_task, self._force_heat_air_task)
+                    else:
+                        self._walk(i, acc, hot, dt, air, self._force_task, self._force_heat_task)
+                else:
+                    self._walk(i, acc, hot, dt, air, self._force_task, self._force_heat_task)
                 a = acc.f / self.particles.attrs.m[i] + g
                 for term in ti.static(self._accel_terms):
                     a += term.finish(i, acc)

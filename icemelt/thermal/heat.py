@@ -136,7 +136,18 @@ class HeatSolver:
             for term in ti.static(self.terms):
                 term.pair(i, j, r_vec, r2, acc)
 
+        air_terms = [t for t in self.terms if t.air_pairs]
+
+        @ti.func
+        def air_pair_task(i, j, r_vec, r2, acc: ti.template()):
+            for term in ti.static(air_terms):
+                term.pair(i, j, r_vec, r2, acc)
+
         self.pair_task = pair_task   # for a walk to call (the force pass passes it)
+        # the same for an air particle i: without the terms whose pair cannot act on air
+        # (Term.air_pairs); ``air_differs``: some term is left out
+        self.air_pair_task = air_pair_task
+        self.air_differs = len(air_terms) != len(self.terms)
 
     @ti.func
     def volume(self, i):

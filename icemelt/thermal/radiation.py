@@ -133,6 +133,8 @@ class Radiation(Term, name="radiation", stage="heat",
     for air and for particles held at a set temperature), ``power`` the radiation each took
     in (W, P_i; :meth:`total_power` sums them)."""
 
+    air_pairs = False   # the pair acts between other kinds only
+
     @classmethod
     def params_of(cls, scene, ctx):
         if not scene.radiation.enabled:
