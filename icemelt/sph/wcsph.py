@@ -120,6 +120,8 @@ class WCSPH(Integration):
         self.conducts = bool(conduct) and heat is not None   # the force kernel conducts too
         self._heat_alone = bool(heat_alone)
         self._force_alone = bool(force_alone) or not self.conducts
+        # the air's own walk, without the heat terms that act between other kinds only
+        self._air_walk = self.conducts and heat.air_differs
         self.grid = grid
         self.params = params
         self.mat = materials
@@ -398,7 +400,7 @@ class WCSPH(Integration):
                     s_air = ti.static(self.params.air_force_scale)
                 acc = self.ForceAcc(v=self.particles.state.v[i], p=self.particles.p[i], vol=self.particles.vol[i],
                                     mu=self.mat.mu[kind], s_air=s_air, kind=kind)
-                if ti.static(self.conducts and self.heat.air_differs):
+                if ti.static(self._air_walk):
                     # air: without the heat terms that act between other kinds only
                     if kind == KIND_AIR:
                         self._walk(i, acc, hot, dt, air, self._force_task, self._force_heat_air_task)
