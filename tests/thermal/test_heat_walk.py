@@ -10,8 +10,9 @@ from icemelt.sim.solver import Simulation
 from icemelt.sph.wcsph import WCSPH
 
 
-def _scene(fixed: bool):
+def _scene(fixed: bool, radiation: bool = False):
     return scene_from_dict({
+        "radiation": {"enabled": radiation},
         "domain": {"lo": [0, 0, 0], "hi": [0.2, 0.2, 0.2]}, "spacing": 0.02,
         "heat": {"melt_speedup": 2e4}, "rigid": {"enabled": True},
         "materials": {"solid": {"density": 2700.0, "conductivity": 2.0, "heat_capacity": 90.0}},
@@ -69,3 +70,33 @@ def test_walk_with_both_alone_walks_compiled_gives_the_same_bits():
         out.append((p.a.to_numpy(), p.state.enthalpy.to_numpy()))
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
     assert (out[0][1] != h0).sum() > 100
+
+
+def test_air_walk_without_radiation_pairs_gives_the_same_numbers():
+    """With radiation (whose pair acts between other kinds only, ``Term.air_pairs``)
+    the air walks without its pair: from the same state the accelerations, enthalpies
+    and radiated powers equal those of a kernel that walks every particle
+    with every term, to float32 rounding (2e-6 of the largest value: the compiler sums
+    a walk's pairs in an order of its own). A term left out of the air's walk that
+    does act on air (the conduction term, say) fails it."""
+    sim = Simulation(_scene(fixed=False, radiation=True))
+    assert sim.sph._air_walk and sim.heat.air_differs
+    for _ in range(10):
+        sim.step()
+    n, dt = sim.n, sim.dt
+    sim.stage_density(n)
+    sim.stage_boundary(n)
+    p = sim.particles
+    every = WCSPH(p, sim.grid, sim.params, sim.materials, sim.guard, heat=sim.heat,
+                  conduct=True, heat_alone=sim.sph._heat_alone)
+    every._air_walk = False   # before its first call, which compiles it
+    h0 = p.state.enthalpy.to_numpy()
+    out = []
+    for sph in (sim.sph, every):
+        p.state.enthalpy.from_numpy(h0)
+        sph.forces(n, dt, 1.0)
+        out.append((p.a.to_numpy(), p.state.enthalpy.to_numpy(), sim.heat.radiation.power.to_numpy()))
+    for x, y in zip(*out):   # to float32 rounding: LLVM reassociates the pair sums by
+        # what else the walk holds, so a walk with one term fewer rounds them otherwise
+        assert np.abs(x - y).max() <= 2e-6 * np.abs(x).max(), np.abs(x - y).max()
+    assert (out[0][1] != h0).sum() > 100 and np.abs(out[0][2]).max() > 0.0
