@@ -47,27 +47,41 @@ def test_free_solid_conducts_inside_the_force_pass():
     assert not Simulation(_scene(fixed=True)).sph._heat_alone
 
 
-def test_walk_with_both_alone_walks_compiled_gives_the_same_bits():
-    """The kernel with the walks of the force terms alone and of the heat terms alone
-    both compiled in (``force_alone``, ``heat_alone``: the scene has no particle that
-    would take the first) gives, from the same state, the same accelerations and
-    enthalpies to the bit as the scene's own kernel: every particle that moves also
-    conducts, so the choice between the walks picks the same one."""
-    sim = Simulation(_scene(fixed=False))
+def _two_kernels(sim, make_other, fields):
+    """After 10 steps of ``sim``: the scene's force kernel and ``make_other(sim)``'s
+    (a WCSPH on the same particles), each from the same state (this step's density and
+    boundary pressures, the same enthalpies); the numpy copies of ``fields(sim)``
+    after each, and the enthalpies before."""
     for _ in range(10):
         sim.step()
     n, dt = sim.n, sim.dt
     sim.stage_density(n)
     sim.stage_boundary(n)
     p = sim.particles
-    both = WCSPH(p, sim.grid, sim.params, sim.materials, sim.guard, heat=sim.heat,
-                 conduct=True, heat_alone=True, force_alone=True)
+    other = make_other(sim)
     h0 = p.state.enthalpy.to_numpy()
     out = []
-    for sph in (sim.sph, both):
+    for sph in (sim.sph, other):
         p.state.enthalpy.from_numpy(h0)
         sph.forces(n, dt, 1.0)
-        out.append((p.a.to_numpy(), p.state.enthalpy.to_numpy()))
+        out.append(tuple(f.to_numpy() for f in fields(sim)))
+    return out, h0
+
+
+def _wcsph(sim, **kw):
+    return WCSPH(sim.particles, sim.grid, sim.params, sim.materials, sim.guard, heat=sim.heat,
+                 conduct=True, **kw)
+
+
+def test_walk_with_both_alone_walks_compiled_gives_the_same_bits():
+    """The kernel with the walks of the force terms alone and of the heat terms alone
+    both compiled in (``force_alone``, ``heat_alone``: the scene has no particle that
+    would take the first) gives, from the same state, the same accelerations and
+    enthalpies to the bit as the scene's own kernel: every particle that moves also
+    conducts, so the choice between the walks picks the same one."""
+    out, h0 = _two_kernels(Simulation(_scene(fixed=False)),
+                           lambda sim: _wcsph(sim, heat_alone=True, force_alone=True),
+                           lambda sim: (sim.particles.a, sim.particles.state.enthalpy))
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
     assert (out[0][1] != h0).sum() > 100
 
@@ -81,21 +95,14 @@ def test_air_walk_without_radiation_pairs_gives_the_same_numbers():
     does act on air (the conduction term, say) fails it."""
     sim = Simulation(_scene(fixed=False, radiation=True))
     assert sim.sph._air_walk and sim.heat.air_differs
-    for _ in range(10):
-        sim.step()
-    n, dt = sim.n, sim.dt
-    sim.stage_density(n)
-    sim.stage_boundary(n)
-    p = sim.particles
-    every = WCSPH(p, sim.grid, sim.params, sim.materials, sim.guard, heat=sim.heat,
-                  conduct=True, heat_alone=sim.sph._heat_alone)
-    every._air_walk = False   # before its first call, which compiles it
-    h0 = p.state.enthalpy.to_numpy()
-    out = []
-    for sph in (sim.sph, every):
-        p.state.enthalpy.from_numpy(h0)
-        sph.forces(n, dt, 1.0)
-        out.append((p.a.to_numpy(), p.state.enthalpy.to_numpy(), sim.heat.radiation.power.to_numpy()))
+
+    def every_term(sim):
+        every = _wcsph(sim, heat_alone=sim.sph._heat_alone)
+        every._air_walk = False   # before its first call, which compiles it
+        return every
+
+    out, h0 = _two_kernels(sim, every_term, lambda sim: (
+        sim.particles.a, sim.particles.state.enthalpy, sim.heat.radiation.power))
     for x, y in zip(*out):   # to float32 rounding: LLVM reassociates the pair sums by
         # what else the walk holds, so a walk with one term fewer rounds them otherwise
         assert np.abs(x - y).max() <= 2e-6 * np.abs(x).max(), np.abs(x - y).max()
