@@ -50,6 +50,7 @@ def main(argv=None) -> int:
 
     import taichi as ti
     from icemelt import runtime
+    from icemelt.core.state import KIND_AIR, KIND_WATER
     runtime.init(args.arch)
     from icemelt.scene.load import load_scene
     from icemelt.sim.solver import Simulation
@@ -91,7 +92,8 @@ def main(argv=None) -> int:
         # steps whose air-air pairs run
         current[0] = trees[(k + k // 8) % 2]
         sim.step()
-    moving = int(sim.particles.attrs.kind.to_numpy()[: sim.n].__le__(1).sum())
+    kind = sim.particles.attrs.kind.to_numpy()
+    moving = int(((kind == KIND_WATER) | (kind == KIND_AIR)).sum())
     print(f"{args.scene}: {sim.n} particles ({moving} moving), {args.arch}, "
           f"{args.steps} steps after {args.frames} frames")
     for name, (wait, run) in times.items():
