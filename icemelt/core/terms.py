@@ -107,6 +107,11 @@ class Term:
     def reset(self):
         pass
 
+    @property
+    def publishes(self) -> bool:
+        """Whether :meth:`publish` writes anything (the pass skips its loop if no term's does)."""
+        return type(self).publish is not Term.publish
+
     @ti.func
     def publish(self, i, dt):
         pass

@@ -87,16 +87,22 @@ def lap_factor(r_vec, r2, grad, h: ti.template()):
 
 
 @ti.func
+def _dwdq_masked(r, h: ti.template()):
+    """dW/dq at r (1/m^3) with both pieces computed and one selected (no branch);
+    zero for r >= h."""
+    q = r * ti.static(1.0 / h)
+    inner = ti.static(_l(h)) * q * (3.0 * q - 2.0)
+    d = ti.max(1.0 - q, 0.0)
+    return ti.select(q <= 0.5, inner, -ti.static(_l(h)) * d * d)
+
+
+@ti.func
 def cubic_grad_masked(r_vec, r2, h: ti.template()):
     """:func:`cubic_grad` from r_vec and r^2, without branches (1/m^4): zero at
     r = 0 and r >= h, as there; for loops whose neighbours are a coin toss between the
     kernel's two pieces."""
     r = ti.sqrt(r2)
-    q = r * ti.static(1.0 / h)
-    inner = ti.static(_l(h)) * q * (3.0 * q - 2.0)
-    d = ti.max(1.0 - q, 0.0)
-    dwdq = ti.select(q <= 0.5, inner, -ti.static(_l(h)) * d * d)
-    scale = ti.select(r > ti.static(1e-9 * h), dwdq * ti.static(1.0 / h) / r, 0.0)
+    scale = ti.select(r > ti.static(1e-9 * h), _dwdq_masked(r, h) * ti.static(1.0 / h) / r, 0.0)
     return scale * r_vec
 
 
@@ -108,11 +114,7 @@ def lap_factor_of(r2, h: ti.template()):
     neighbours are a coin toss between the kernel's two pieces (no branch to
     mispredict, and the loop vectorises)."""
     r = ti.sqrt(r2)
-    q = r * ti.static(1.0 / h)
-    inner = ti.static(_l(h)) * q * (3.0 * q - 2.0)
-    d = ti.max(1.0 - q, 0.0)
-    dwdq = ti.select(q <= 0.5, inner, -ti.static(_l(h)) * d * d)
-    return (2.0 * ti.static(1.0 / h)) * r * dwdq / (r2 + ti.static(0.01 * h * h))
+    return (2.0 * ti.static(1.0 / h)) * r * _dwdq_masked(r, h) / (r2 + ti.static(0.01 * h * h))
 
 
 def cubic_np(r, h: float) -> np.ndarray:

@@ -384,8 +384,9 @@ class WCSPH(Integration):
         self.guard.reset(A2_FLUID)
         if ti.static(self.conducts):
             self.heat.reset()
-            for i in range(n):
-                self.heat.publish(i, dt)
+            if ti.static(self.heat.publishes):
+                for i in range(n):
+                    self.heat.publish(i, dt)
         g = ti.Vector(ti.static(self.params.gravity))
         for i in range(n):
             kind = self.particles.attrs.kind[i]

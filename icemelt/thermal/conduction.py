@@ -38,16 +38,8 @@ def enhancement_bound(dt: float, spacing: float, alpha: float) -> float:
 
 @ti.func
 def harmonic_mean(k_i, k_j):
-    """2 k_i k_j / (k_i + k_j) (W/(m K)); 0 when either is 0."""
-    k = 0.0
-    if k_i > 0.0 and k_j > 0.0:
-        k = 2.0 * k_i * k_j / (k_i + k_j)
-    return k
-
-
-@ti.func
-def harmonic_mean_of(k_i, k_j):
-    """:func:`harmonic_mean` without a branch (the same value)."""
+    """2 k_i k_j / (k_i + k_j) (W/(m K)); 0 when either is 0. Without a branch (a
+    select), so the pair loops that call it vectorise."""
     return ti.select(k_i > 0.0 and k_j > 0.0, 2.0 * k_i * k_j / (k_i + k_j), 0.0)
 
 
@@ -92,6 +84,10 @@ class Conduction(Term, name="conduction", stage="heat",
         inv_delta = 2.0 * (ti.sqrt(tc + dt) - ti.sqrt(tc)) / (dt * self._sqrt_pi_alpha)
         return ti.min(ti.max(1.0, self._half_s * inv_delta), ti.max(self._cap_dt / dt, 1.0))
 
+    @property
+    def publishes(self) -> bool:
+        return bool(self.params.interface)
+
     @ti.func
     def publish(self, i, dt):
         if ti.static(self.params.interface):
@@ -120,7 +116,7 @@ class Conduction(Term, name="conduction", stage="heat",
             k_i = ti.select(both_air, k_i, acc.k_face)
             k_j = ti.select(both_air, k_j, self.k_face[j])
             acc.touch |= ti.cast(acc.kind == KIND_AIR and kind_j != KIND_AIR and r2 > 0.0, ti.i32)
-        flow = pair_heat_flow(acc.vol, self.particles.vol[j], harmonic_mean_of(k_i, k_j), acc.T,
+        flow = pair_heat_flow(acc.vol, self.particles.vol[j], harmonic_mean(k_i, k_j), acc.T,
                               self.particles.state.T[j], lap_factor_of(r2, ti.static(self.h)))
         if ti.static(self.params.air_every > 1):
             acc.q_air += ti.select(both_air, flow, 0.0)

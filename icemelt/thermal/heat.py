@@ -148,6 +148,8 @@ class HeatSolver:
         # (Term.air_pairs); ``air_differs``: some term is left out
         self.air_pair_task = air_pair_task
         self.air_differs = len(air_terms) != len(self.terms)
+        # some term publishes per-particle values before the walks (Term.publish)
+        self.publishes = any(t.publishes for t in self.terms)
 
     @ti.func
     def volume(self, i):
@@ -247,8 +249,9 @@ class HeatSolver:
         otherwise the force pass walks it, :mod:`icemelt.sph.wcsph`): for every particle
         that :meth:`takes` part, its terms over its neighbours."""
         self.reset()
-        for i in range(n):
-            self.publish(i, dt)
+        if ti.static(self.publishes):
+            for i in range(n):
+                self.publish(i, dt)
         for i in range(n):
             if self.takes(i):
                 acc = self.Acc(T=0.0)
